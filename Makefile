@@ -1,0 +1,41 @@
+# Set-up on a fresh machine is `make demo` or `make test`: both create the venv on first use.
+# The venv lives in a per-user cache keyed by requirements.txt, so fresh clones reuse it.
+PYTHON  ?= python3.11
+REQ_HASH := $(shell sha1sum requirements.txt | cut -c1-12)
+VENV    ?= $(HOME)/.cache/keypose/venv-$(REQ_HASH)
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+SCENE   ?= out/demo-scene
+
+.PHONY: venv test test-engine demo bench scene extension clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.txt
+	ln -sfn $(VENV) .venv
+	touch $(STAMP)
+
+test: $(STAMP)
+	ln -sfn $(VENV) .venv
+	$(PY) -m pytest -q tests
+
+test-engine: $(STAMP)
+	$(PY) -m pytest -q tests/engine
+
+demo: $(STAMP)
+	$(PY) -m addon.demo --out out/demo
+
+scene: $(STAMP)
+	$(PY) -m scenes.build --bvh scenes/motion/cmu_002_07.bvh --out $(SCENE) --frames 1:300
+
+bench: $(STAMP)
+	$(PY) -m bench.run
+
+extension: $(STAMP)
+	$(PY) -m addon.build_extension
+
+clean:
+	rm -rf out build dist .pytest_cache

@@ -1,0 +1,9 @@
+"""Everything that imports bpy. Filled in by the add-on issue."""
+
+
+def register():
+    pass
+
+
+def unregister():
+    pass
