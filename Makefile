@@ -7,18 +7,23 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv test test-engine demo bench scene extension clean
+.PHONY: venv browser test test-engine demo bench scene extension clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt
+$(STAMP):  # keyed by the hash of requirements.txt, so no mtime dependency
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	ln -sfn $(VENV) .venv
 	touch $(STAMP)
 
-test: $(STAMP)
+# The report test looks at report.html in a real headless browser (Debian's chromium).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+test: $(STAMP) browser
 	ln -sfn $(VENV) .venv
 	$(PY) -m pytest -q tests
 
