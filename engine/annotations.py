@@ -107,6 +107,9 @@ class Annotations:
 def _point(value, where: str):
     if value is None:
         return (np.nan, np.nan)
+    if isinstance(value, (str, bytes, dict)):
+        # A string would otherwise unpack character by character: "12" -> (1, 2).
+        raise EngineError(f"{where}: expected [x, y], got {value!r}")
     try:
         x, y = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -114,6 +117,21 @@ def _point(value, where: str):
     if not (np.isfinite(x) and np.isfinite(y)):
         raise EngineError(f"{where}: coordinates must be finite, got {value!r}")
     return (x, y)
+
+
+def _index(value, where: str) -> int:
+    """A frame index: a whole number >= 0 (3.7 or "3" are mistakes, not frame 3)."""
+    if (isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
+            or not np.isfinite(value) or value != int(value)):
+        raise EngineError(f"{where}: frame must be a whole number, got {value!r}")
+    if value < 0:
+        raise EngineError(f"{where}: frame index must be >= 0, got {value!r}")
+    return int(value)
+
+
+def _positive(value) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            and bool(np.isfinite(value)) and value > 0)
 
 
 def from_dict(doc: dict, source: str = "annotations") -> Annotations:
@@ -137,20 +155,22 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
     size = doc.get("image_size")
     image_size = None
     if size is not None:
-        if len(size) != 2 or min(size) <= 0:
+        if not isinstance(size, (list, tuple)) or len(size) != 2 or not all(_positive(v) for v in size):
             raise EngineError(f"{source}: image_size must be [width, height] > 0, got {size!r}")
         image_size = (int(size[0]), int(size[1]))
 
     lengths = doc.get("limb_lengths")
     limb_lengths = None
     if lengths is not None:
+        if not isinstance(lengths, dict):
+            raise EngineError(f"{source}: limb_lengths must map link names to lengths, got {type(lengths).__name__}")
         bad = [n for n in lengths if n not in LINK_INDEX]
         if bad:
             raise EngineError(f"{source}: limb_lengths names unknown link(s) {bad}")
         limb_lengths = default_limb_lengths()
         scale = None
         for name, value in lengths.items():
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            if not _positive(value):
                 raise EngineError(f"{source}: limb length of {name} must be a positive number, got {value!r}")
         # Lengths not given keep the table's proportion to the given ones.
         given = {LINK_INDEX[n]: float(v) for n, v in lengths.items()}
@@ -161,29 +181,33 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
 
     setup = doc.get("setup")
     if setup is not None:
+        if not isinstance(setup, dict):
+            raise EngineError(f"{source}: setup must be an object with frame, head, l_foot, r_foot")
         missing = [m for m in ("frame",) + SETUP_MARKS if m not in setup]
         if missing:
             raise EngineError(f"{source}: setup lacks {missing}")
-        setup = {"frame": int(setup["frame"]),
+        setup = {"frame": _index(setup["frame"], f"{source}: setup"),
                  **{m: _point(setup[m], f"{source}: setup mark {m}") for m in SETUP_MARKS}}
         if any(np.isnan(setup[m][0]) for m in SETUP_MARKS):
             raise EngineError(f"{source}: every setup mark (head, l_foot, r_foot) must be placed")
 
-    rows = doc.get("keyframes", [])
+    rows = doc.get("keyframes") or []
+    if not isinstance(rows, list):
+        raise EngineError(f"{source}: keyframes must be a list")
     ann = Annotations(limb_lengths=limb_lengths, setup=setup, image_size=image_size,
                       video=str(doc.get("video", "")))
     seen = set()
     for row in rows:
-        if "frame" not in row:
+        if not isinstance(row, dict) or "frame" not in row:
             raise EngineError(f"{source}: a keyframe entry has no 'frame'")
-        frame = int(row["frame"])
-        if frame < 0:
-            raise EngineError(f"{source}: keyframe {frame}: frame index must be >= 0")
+        frame = _index(row["frame"], f"{source}: keyframe {row['frame']!r}")
         if frame in seen:
             raise EngineError(f"{source}: keyframe {frame} appears twice")
         seen.add(frame)
         where = f"{source}: keyframe {frame}"
         joints = np.full((J, 2), np.nan)
+        if not isinstance(row.get("joints") or {}, dict) or not isinstance(row.get("depth") or {}, dict):
+            raise EngineError(f"{where}: 'joints' and 'depth' must map names to values")
         for name, value in (row.get("joints") or {}).items():
             if name not in JOINT_INDEX:
                 raise EngineError(f"{where}: unknown joint {name!r}")
@@ -195,10 +219,11 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
             if word not in _DEPTH_WORDS:
                 raise EngineError(f"{where}, link {name}: depth must be 'toward' or 'away', got {word!r}")
             depth[LINK_INDEX[name]] = _DEPTH_WORDS[word]
-        parts = list(row.get("parts", ["upper", "lower"]))
-        if any(p not in ("upper", "lower") for p in parts):
+        parts = row.get("parts")
+        parts = ["upper", "lower"] if parts is None else [parts] if isinstance(parts, str) else parts
+        if not isinstance(parts, (list, tuple)) or any(p not in ("upper", "lower") for p in parts):
             raise EngineError(f"{where}: parts must be 'upper' and/or 'lower', got {parts}")
-        ann.set_keyframe(frame, joints, depth, parts)
+        ann.set_keyframe(frame, joints, depth, list(parts))
     return ann
 
 

@@ -1,0 +1,706 @@
+"""The ``keypose.*`` operators: thin, each one gathers its inputs and calls a function.
+
+Long ones (find keyframes, reconstruct, render verification) are :class:`jobs.JobOperator`
+s: modal with progress and Esc in the UI, blocking from Python and in ``blender -b``.
+Every poll is a cheap check that says why a button is disabled (``poll_message_set``).
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
+
+from ..engine import EngineError
+from ..engine.annotations import SETUP_MARKS
+from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, default_limb_lengths
+from . import armature, jobs, tracks
+
+
+# ----------------------------------------------------------------------------- helpers
+def stage(module: str, name: str):
+    """The engine entry ``engine.<module>.<name>``, or None while that stage is not written."""
+    try:
+        mod = importlib.import_module(f"..engine.{module}", __package__)
+    except ImportError:
+        return None
+    return getattr(mod, name, None)
+
+
+def _need_stage(cls, module: str, name: str) -> bool:
+    if stage(module, name) is None:
+        cls.poll_message_set(f"the engine stage engine/{module}.py {name}() is not available yet")
+        return False
+    return True
+
+
+def settings_of(context):
+    return context.scene.keypose
+
+
+def _need_clip(cls, context) -> bool:
+    s = getattr(context.scene, "keypose", None)
+    if s is None or s.clip is None:
+        cls.poll_message_set("pick the video clip first (Keypose > Clip)")
+        return False
+    return True
+
+
+def _need_setup(cls, context) -> bool:
+    if not _need_clip(cls, context):
+        return False
+    clip = settings_of(context).clip
+    names = [tracks.setup_track_name(m) for m in SETUP_MARKS]
+    if any(tracks._tracks(clip).get(n) is None for n in names):
+        cls.poll_message_set("place the set-up marks first (Set-up > Create set-up tracks)")
+        return False
+    return True
+
+
+def _need_keyframes(cls, context) -> bool:
+    if not _need_clip(cls, context):
+        return False
+    if not len(settings_of(context).keyframes):
+        cls.poll_message_set("find the keyframes first (Analyse > Find keyframes)")
+        return False
+    return True
+
+
+def current_frame(context) -> int:
+    """Engine frame shown now (the scene frame mapped through the clip)."""
+    s = settings_of(context)
+    return tracks.scene_to_engine_frame(s.clip, context.scene.frame_current)
+
+
+def abspath(path: str) -> Path:
+    return Path(bpy.path.abspath(path)).resolve()
+
+
+def _setup_or_error(clip, settings) -> dict:
+    setup = tracks.read_setup(clip, settings)
+    if setup is None:
+        raise EngineError(f"the set-up marks (head, l_foot, r_foot) must all be placed on frame {settings.setup_frame}")
+    return setup
+
+
+def analysis_inputs(context) -> dict:
+    """Keyword arguments of ``engine.analyse.analyse`` from the settings (main thread only)."""
+    s = settings_of(context)
+    tracks.clip_size(s.clip)
+    return dict(video=str(tracks.video_path(s.clip)), setup=_setup_or_error(s.clip, s),
+                cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha,
+                T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta)
+
+
+def run_analyse(inputs: dict, progress=None):
+    return stage("analyse", "analyse")(progress=progress, **inputs)
+
+
+# ------------------------------------------------------------------------------- clip
+class KEYPOSE_OT_load_clip(bpy.types.Operator, ImportHelper):
+    """Open a video file, or the first image of a numbered sequence, as the input clip"""
+    bl_idname = "keypose.load_clip"
+    bl_label = "Open Video"
+    bl_options = {'REGISTER', 'UNDO'}
+    filter_glob: StringProperty(default="*.mp4;*.mov;*.avi;*.mkv;*.png;*.jpg;*.jpeg", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None
+
+    def execute(self, context):
+        try:
+            clip = bpy.data.movieclips.load(self.filepath, check_existing=True)
+        except RuntimeError as exc:
+            self.report({'ERROR'}, f"{self.filepath}: cannot open as a clip ({exc})")
+            return {'CANCELLED'}
+        try:
+            tracks.clip_size(clip)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        settings_of(context).clip = clip
+        context.scene.frame_start = clip.frame_start
+        context.scene.frame_end = clip.frame_start + clip.frame_duration - 1
+        for area in context.screen.areas if context.screen else ():
+            if area.type == 'CLIP_EDITOR':
+                area.spaces.active.clip = clip
+        return {'FINISHED'}
+
+
+# ----------------------------------------------------------------------------- set-up
+class KEYPOSE_OT_add_setup_tracks(bpy.types.Operator):
+    """Create the head, left foot and right foot set-up marks on the current frame, to be moved onto the person"""
+    bl_idname = "keypose.add_setup_tracks"
+    bl_label = "Create Set-up Tracks"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return _need_clip(cls, context)
+
+    def execute(self, context):
+        s = settings_of(context)
+        try:
+            w, h = tracks.clip_size(s.clip)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        frame = current_frame(context)
+        s.setup_frame = frame
+        # A guess the person drags into place: head high in the middle, feet below.
+        guess = {"head": (0.5 * w, 0.2 * h), "l_foot": (0.55 * w, 0.85 * h), "r_foot": (0.45 * w, 0.85 * h)}
+        for mark in SETUP_MARKS:
+            track = tracks._tracks(s.clip).get(tracks.setup_track_name(mark))
+            if tracks.marker_at(track, tracks.to_clip_frame(s.clip, frame)) is None:
+                tracks.set_marker(s.clip, tracks.setup_track_name(mark), frame, guess[mark])
+        self.report({'INFO'}, f"set-up marks on frame {frame}: move them onto the head and the feet")
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_learn_subject(bpy.types.Operator):
+    """Learn the person's head and feet colours from the set-up frame (checks the set-up marks)"""
+    bl_idname = "keypose.learn_subject"
+    bl_label = "Learn Subject"
+
+    @classmethod
+    def poll(cls, context):
+        return _need_setup(cls, context) and _need_stage(cls, "localise", "learn_head_feet")
+
+    def execute(self, context):
+        s = settings_of(context)
+        try:
+            setup = _setup_or_error(s.clip, s)
+            from ..engine.frames import open_frames
+            src = open_frames(tracks.video_path(s.clip))
+            image = src.read(setup["frame"])
+            if image is None:
+                raise EngineError(f"{tracks.video_path(s.clip)}: frame {setup['frame']} cannot be decoded")
+            model = stage("localise", "learn_head_feet")(image, setup)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        radius = getattr(model, "head_radius", None)
+        extra = f" (head radius {radius:.1f} px)" if isinstance(radius, (int, float)) else ""
+        self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}{extra}")
+        return {'FINISHED'}
+
+
+# ---------------------------------------------------------------------------- analyse
+def _load_picture(path) -> None:
+    path = Path(path)
+    if not path.exists():
+        return
+    img = bpy.data.images.get(path.name)
+    if img is not None and Path(bpy.path.abspath(img.filepath)) == path:
+        img.reload()
+    else:
+        bpy.data.images.load(str(path), check_existing=True)
+
+
+def _pictures_of(analysis) -> list:
+    pics = getattr(analysis, "pictures", None)
+    if isinstance(pics, dict):
+        return list(pics.values())
+    return [getattr(analysis, n) for n in dir(analysis) if n.endswith("_path") and getattr(analysis, n)]
+
+
+def apply_analysis(context, analysis) -> None:
+    """Fill the keyframe list from an analysis, keeping every annotated frame and its flags."""
+    s = settings_of(context)
+    upper = set(int(f) for f in analysis.upper.frames)
+    lower = set(int(f) for f in analysis.lower.frames)
+    annotated = set(tracks.annotated_frames(s.clip))
+    old = {it.frame: (tuple(it.depth)) for it in s.keyframes}
+    s.keyframes.clear()
+    for frame in sorted(upper | lower | annotated):
+        it = tracks.ensure_keyframe_item(s, frame)
+        it.upper, it.lower = frame in upper, frame in lower
+        it.kept = frame not in upper | lower
+        if frame in old:
+            it.depth = old[frame]
+    s.beta_default = float(getattr(analysis.upper, "beta", 0.0))
+    s.T_default = int(getattr(analysis.upper, "T", 0) or 0)
+    for path in _pictures_of(analysis):
+        _load_picture(path)
+
+
+class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
+    """Analyse the video and choose the keyframes to annotate (keeps existing markers); Esc cancels"""
+    bl_idname = "keypose.find_keyframes"
+    bl_label = "Find Keyframes"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        return _need_setup(cls, context) and _need_stage(cls, "analyse", "analyse")
+
+    def prepare(self, context):
+        inputs = analysis_inputs(context)
+        return jobs.Job("Find keyframes", lambda progress: run_analyse(inputs, progress), apply_analysis)
+
+
+# --------------------------------------------------------------------------- annotate
+def _current_item(context):
+    s = settings_of(context)
+    frame = current_frame(context)
+    for it in s.keyframes:
+        if it.frame == frame:
+            return it
+    return None
+
+
+def _need_current_keyframe(cls, context) -> bool:
+    if not _need_keyframes(cls, context):
+        return False
+    if _current_item(context) is None:
+        cls.poll_message_set("go to a keyframe first (pick one in the keyframe list)")
+        return False
+    return True
+
+
+def default_figure(setup, size) -> np.ndarray:
+    """(J, 2) a standing stick figure spanning the set-up head-to-feet height, for dragging."""
+    w, h = size
+    if setup is not None:
+        head = np.array(setup["head"])
+        feet = 0.5 * (np.array(setup["l_foot"]) + np.array(setup["r_foot"]))
+    else:
+        head, feet = np.array([0.5 * w, 0.2 * h]), np.array([0.5 * w, 0.85 * h])
+    from . import posemath
+    rest = posemath.rest_joints(default_limb_lengths())[:, :2]  # camera x, y of the rest pose
+    top, bottom = rest[JOINT_NAMES.index("head")], rest[[JOINT_NAMES.index("l_ankle"), JOINT_NAMES.index("r_ankle")]].mean(0)
+    scale = np.linalg.norm(feet - head) / max(np.linalg.norm(bottom - top), 1e-9)
+    return head + (rest - top) * scale
+
+
+class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
+    """Put a marker for every unmarked joint on the current keyframe (a standing figure to drag into place)"""
+    bl_idname = "keypose.add_joint_markers"
+    bl_label = "Add Joint Markers"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return _need_current_keyframe(cls, context)
+
+    def execute(self, context):
+        s = settings_of(context)
+        frame = current_frame(context)
+        try:
+            have = tracks.joints_at(s.clip, frame)
+            fig = default_figure(tracks.read_setup(s.clip, s), tracks.clip_size(s.clip))
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        added = 0
+        for j, name in enumerate(JOINT_NAMES):
+            if np.isnan(have[j]).any():
+                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, fig[j])
+                added += 1
+        self.report({'INFO'}, f"frame {frame}: added {added} joint markers")
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_propose_joints(bpy.types.Operator):
+    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe"""
+    bl_idname = "keypose.propose_joints"
+    bl_label = "Propose Joints"
+    bl_options = {'REGISTER', 'UNDO'}
+    overwrite: BoolProperty(name="Overwrite", default=False, description="Replace markers already placed")
+
+    @classmethod
+    def poll(cls, context):
+        return _need_current_keyframe(cls, context) and _need_stage(cls, "transfer", "propose") \
+            and _need_stage(cls, "analyse", "analyse")
+
+    def execute(self, context):
+        s = settings_of(context)
+        frame = current_frame(context)
+        try:
+            ann = tracks.read_annotations(s.clip, s)
+            analysis = run_analyse(analysis_inputs(context))
+            from ..engine.frames import open_frames
+            src = open_frames(tracks.video_path(s.clip))
+            proposed = np.asarray(stage("transfer", "propose")(frame, src, analysis, ann))
+            have = tracks.joints_at(s.clip, frame)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        proposed = proposed[0] if isinstance(proposed, tuple) else proposed
+        n = 0
+        for j, name in enumerate(JOINT_NAMES):
+            if np.isfinite(proposed[j]).all() and (self.overwrite or np.isnan(have[j]).any()):
+                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, proposed[j])
+                n += 1
+        self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
+    """Flip which end of this link is nearer the camera on the current keyframe (updates the preview)"""
+    bl_idname = "keypose.toggle_depth"
+    bl_label = "Toggle Depth"
+    bl_options = {'REGISTER', 'UNDO'}
+    link: EnumProperty(name="Link", items=[(n, n, "") for n in LINK_NAMES])
+
+    @classmethod
+    def poll(cls, context):
+        return _need_current_keyframe(cls, context)
+
+    def execute(self, context):
+        item = _current_item(context)
+        k = LINK_NAMES.index(self.link)
+        depth = list(item.depth)
+        depth[k] = -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
+        item.depth = depth
+        if bpy.data.objects.get(PREVIEW_NAME) is not None:
+            try:
+                update_preview(context)
+            except EngineError as exc:  # an incomplete keyframe: keep the flag, say why
+                self.report({'WARNING'}, f"preview not updated: {exc}")
+        return {'FINISHED'}
+
+
+PREVIEW_NAME = "Keypose Preview"
+
+
+def update_preview(context):
+    """Pose the preview armature as the Taylor lift of the current keyframe; returns it."""
+    s = settings_of(context)
+    item = _current_item(context)
+    if item is None:
+        raise EngineError(f"frame {current_frame(context)} is not a keyframe")
+    joints = tracks.joints_at(s.clip, item.frame)
+    missing = [JOINT_NAMES[j] for j in np.flatnonzero(np.isnan(joints).any(1))]
+    if missing:
+        raise EngineError(f"keyframe {item.frame}: joints not marked: {', '.join(missing)}")
+    depth = np.array(item.depth)
+    depth = np.where(depth == 0, 1, depth)   # preview unset links as "away" (the engine insists)
+    lengths = np.array(s.limb_lengths) if s.use_custom_lengths else default_limb_lengths()
+    x3, _scale = stage("lift", "lift")(joints[None], depth[None], lengths, frames=[item.frame])
+    obj = bpy.data.objects.get(PREVIEW_NAME)
+    if obj is None or obj.type != 'ARMATURE':
+        obj = armature.build_armature(context, lengths, name=PREVIEW_NAME, body=False)
+    result = {"joints_3d": x3}
+    armature.pose_now(obj, result)
+    return obj
+
+
+class KEYPOSE_OT_preview_lift(bpy.types.Operator):
+    """Show the current keyframe's 3D key pose (Taylor lift) as the 'Keypose Preview' armature"""
+    bl_idname = "keypose.preview_lift"
+    bl_label = "Preview Key Pose"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return _need_current_keyframe(cls, context) and _need_stage(cls, "lift", "lift")
+
+    def execute(self, context):
+        try:
+            update_preview(context)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_reset_lengths(bpy.types.Operator):
+    """Set the limb lengths back to the anthropometric table (Winter 2009)"""
+    bl_idname = "keypose.reset_lengths"
+    bl_label = "Reset Lengths"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return getattr(context.scene, "keypose", None) is not None
+
+    def execute(self, context):
+        s = settings_of(context)
+        s.limb_lengths = [float(v) for v in default_limb_lengths()]
+        s.use_custom_lengths = False
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_export_annotations(bpy.types.Operator, ExportHelper):
+    """Save the annotations as the keypose-annotations JSON (atomic; the old file is backed up)"""
+    bl_idname = "keypose.export_annotations"
+    bl_label = "Export Annotations"
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        return _need_clip(cls, context)
+
+    def execute(self, context):
+        from ..engine import annotations
+        s = settings_of(context)
+        try:
+            ann = tracks.read_annotations(s.clip, s)
+            backup = annotations.save(ann, self.filepath)
+        except (EngineError, OSError) as exc:
+            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            return {'CANCELLED'}
+        s.annotations_path = self.filepath
+        self.report({'INFO'}, f"saved {len(ann.frames)} annotated frames to {self.filepath}"
+                    + (f" (previous file kept as {backup.name})" if backup else ""))
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_import_annotations(bpy.types.Operator, ImportHelper):
+    """Load a keypose-annotations JSON into the clip's joint tracks and the keyframe list"""
+    bl_idname = "keypose.import_annotations"
+    bl_label = "Import Annotations"
+    bl_options = {'REGISTER', 'UNDO'}
+    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        return _need_clip(cls, context)
+
+    def execute(self, context):
+        from ..engine import annotations
+        s = settings_of(context)
+        try:
+            ann = annotations.load(self.filepath)
+            tracks.write_annotations(s.clip, s, ann)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        s.annotations_path = self.filepath
+        self.report({'INFO'}, f"loaded {len(ann.frames)} annotated frames from {self.filepath}")
+        return {'FINISHED'}
+
+
+# ------------------------------------------------------------------------ reconstruct
+def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, report=print):
+    """Build (or rebuild) "Keypose Skeleton" for a result and key it; returns the armature.
+
+    The function the batch/demo scripts call.  ``matrix`` (4, 4) is the fixed transform
+    camera frame -> world.  By default, when the scene names a main camera, the armature
+    is parented to it (so it follows a moving camera) with the OpenCV -> Blender camera
+    axes as its transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.
+    """
+    from . import posemath
+    s = getattr(context.scene, "keypose", None)
+    parent = None
+    if matrix is None and s is not None and s.main_camera is not None:
+        parent, matrix = s.main_camera, _cv_axes()
+    lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
+    if worst > 1e-3:
+        report({'WARNING'}, f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
+                            "the armature uses their median")
+    obj = armature.build_armature(context, lengths, matrix=matrix, parent=parent)
+    clip = s.clip if s is not None else None
+    start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
+    armature.key_armature(context, obj, result, frame_start=start, mode=mode, report=report)
+    return obj
+
+
+def _cv_axes() -> np.ndarray:
+    from . import posemath
+    m = np.eye(4)
+    m[:3, :3] = posemath.CV_TO_BLENDER_CAMERA
+    return m
+
+
+class KEYPOSE_OT_load_result(bpy.types.Operator, ImportHelper):
+    """Build and key the 'Keypose Skeleton' armature from a result.npz"""
+    bl_idname = "keypose.load_result"
+    bl_label = "Load Result"
+    bl_options = {'REGISTER', 'UNDO'}
+    filter_glob: StringProperty(default="*.npz", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        return getattr(context.scene, "keypose", None) is not None
+
+    def execute(self, context):
+        from ..engine import results
+        s = settings_of(context)
+        try:
+            result = results.load(self.filepath)
+            key_result(context, result, mode=s.key_mode, report=self.report)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        s.result_path = self.filepath
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
+    """Transfer the joints to every frame, reconstruct the 3D motion and key the armature; Esc cancels"""
+    bl_idname = "keypose.reconstruct"
+    bl_label = "Reconstruct"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return (_need_keyframes(cls, context) and _need_stage(cls, "analyse", "analyse")
+                and _need_stage(cls, "transfer", "transfer") and _need_stage(cls, "reconstruct", "reconstruct"))
+
+    def prepare(self, context):
+        s = settings_of(context)
+        inputs = analysis_inputs(context)
+        ann = tracks.read_annotations(s.clip, s)
+        wanted = [it.frame for it in s.keyframes if not it.kept]
+        missing = ann.missing(wanted)
+        if missing:
+            raise EngineError(f"keyframes without annotation: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
+        out, solver, mode = str(abspath(s.result_path)), s.solver, s.key_mode
+
+        def compute(progress):
+            from ..engine import progress as prog, results
+            from ..engine.frames import open_frames
+            analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.2))
+            source = open_frames(inputs["video"])
+            joints_2d, conf = stage("transfer", "transfer")(source, analysis, ann, prog.scaled(progress, 0.2, 0.6))
+            result = stage("reconstruct", "reconstruct")(
+                joints_2d, conf, {"upper": analysis.upper, "lower": analysis.lower}, ann, solver=solver,
+                fps=getattr(source, "fps", None), progress=prog.scaled(progress, 0.6, 1.0))
+            results.save(out, **result)
+            return result
+
+        def apply(context, result):
+            key_result(context, result, mode=mode, report=self.report)
+        return jobs.Job("Reconstruct", compute, apply)
+
+
+# ----------------------------------------------------------------------------- verify
+class KEYPOSE_OT_camera_from_truth(bpy.types.Operator, ImportHelper):
+    """Build the main or reference camera from known parameters (an .npz with K, R, t or K_ref, R_ref, t_ref)"""
+    bl_idname = "keypose.camera_from_truth"
+    bl_label = "Camera from Parameters"
+    bl_options = {'REGISTER', 'UNDO'}
+    filter_glob: StringProperty(default="*.npz", options={'HIDDEN'})
+    which: EnumProperty(name="Camera", items=[("REFERENCE", "Reference", ""), ("MAIN", "Main", "")])
+    frame: IntProperty(name="Frame", default=0, min=0, description="Row of per-frame parameters to use")
+
+    @classmethod
+    def poll(cls, context):
+        return getattr(context.scene, "keypose", None) is not None
+
+    def execute(self, context):
+        from . import verify
+        try:
+            cam = verify.camera_from_file(context, self.filepath, self.which == 'REFERENCE', self.frame)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        s = settings_of(context)
+        if self.which == 'REFERENCE':
+            s.ref_camera = cam
+        else:
+            s.main_camera = cam
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_render_verification(jobs.JobOperator, bpy.types.Operator):
+    """Render the reconstruction from the reference camera every k-th frame, beside the reference and input frames"""
+    bl_idname = "keypose.render_verification"
+    bl_label = "Render Verification"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "keypose", None)
+        if s is None or s.ref_camera is None:
+            cls.poll_message_set("pick or build a reference camera first (Verify)")
+            return False
+        if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
+            cls.poll_message_set("reconstruct or load a result first")
+            return False
+        return True
+
+    def prepare(self, context):
+        from . import verify
+        return verify.verification_job(context)
+
+
+# ----------------------------------------------------------------------------- export
+class KEYPOSE_OT_export_bvh(bpy.types.Operator, ExportHelper):
+    """Export the keyed armature as BVH (Blender's bundled exporter)"""
+    bl_idname = "keypose.export_bvh"
+    bl_label = "Export BVH"
+    filename_ext = ".bvh"
+    filter_glob: StringProperty(default="*.bvh", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
+            cls.poll_message_set("reconstruct or load a result first")
+            return False
+        return True
+
+    def execute(self, context):
+        from . import exports
+        try:
+            exports.export_bvh(context, self.filepath)
+        except (EngineError, RuntimeError) as exc:
+            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_export_fbx(bpy.types.Operator, ExportHelper):
+    """Export the keyed armature and body as FBX (Blender's bundled exporter)"""
+    bl_idname = "keypose.export_fbx"
+    bl_label = "Export FBX"
+    filename_ext = ".fbx"
+    filter_glob: StringProperty(default="*.fbx", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        return KEYPOSE_OT_export_bvh.poll.__func__(cls, context)
+
+    def execute(self, context):
+        from . import exports
+        try:
+            exports.export_fbx(context, self.filepath)
+        except (EngineError, RuntimeError) as exc:
+            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):
+    """Copy the engine's result.npz (validated) to a file of your choice"""
+    bl_idname = "keypose.export_result"
+    bl_label = "Export Result"
+    filename_ext = ".npz"
+    filter_glob: StringProperty(default="*.npz", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "keypose", None)
+        if s is None or not abspath(s.result_path).exists():
+            cls.poll_message_set("no result file yet (Reconstruct writes it)")
+            return False
+        return True
+
+    def execute(self, context):
+        from ..engine import results
+        s = settings_of(context)
+        try:
+            data = results.load(abspath(s.result_path))
+            results.save(self.filepath, **data)
+        except EngineError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"wrote {self.filepath}")
+        return {'FINISHED'}
+
+
+CLASSES = (
+    KEYPOSE_OT_load_clip, KEYPOSE_OT_add_setup_tracks, KEYPOSE_OT_learn_subject,
+    KEYPOSE_OT_find_keyframes, KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_propose_joints,
+    KEYPOSE_OT_toggle_depth, KEYPOSE_OT_preview_lift, KEYPOSE_OT_reset_lengths,
+    KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
+    KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,
+    KEYPOSE_OT_export_bvh, KEYPOSE_OT_export_fbx, KEYPOSE_OT_export_result,
+)

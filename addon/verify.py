@@ -1,0 +1,209 @@
+"""Cameras from known parameters and the verification render (the paper's Fig. 11).
+
+:func:`camera_from_krt` builds a Blender camera (animated if the parameters are per frame)
+from OpenCV ``K, R, t``; :func:`render_verification` renders the armature from the
+reference camera every k-th frame and writes ``verify/frame_XXXXX.png`` (reference frame |
+render | input frame with 2D joints) plus ``verify/contact_sheet.png``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import cv2
+import numpy as np
+from mathutils import Matrix
+
+from ..engine import EngineError
+from . import anim_compat, armature, compose, jobs, posemath, tracks
+
+
+def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_start: int = 1):
+    """Create or update camera ``name`` matching OpenCV cameras.
+
+    Parameters
+    ----------
+    K : ndarray of shape (3, 3) or (N, 3, 3)
+        Intrinsics; per-frame K only uses its first row (focal lengths must not change).
+    R, t : ndarray of shape (3, 3), (3,) or (N, 3, 3), (N, 3)
+        World -> camera (``x_cam = R @ x_world + t``).  Per-frame values animate the camera
+        from scene frame ``frame_start`` on.
+    width, height : int
+        Image size; stored on the camera (``keypose_width``/``keypose_height``) for renders.
+    """
+    K, R, t = (np.asarray(a, float) for a in (K, R, t))
+    if R.ndim == 2:
+        K, R, t = K[None] if K.ndim == 2 else K, R[None], t[None]
+    if K.ndim == 2:
+        K = np.broadcast_to(K, (len(R), 3, 3))
+    if not (len(K) == len(R) == len(t)) or R.shape[1:] != (3, 3) or t.shape[1:] != (3,):
+        raise EngineError(f"camera {name}: K, R, t have shapes {K.shape}, {R.shape}, {t.shape}")
+    if np.ptp(K[:, 0, 0]) > 1e-6 * K[0, 0, 0]:
+        raise EngineError(f"camera {name}: the focal length changes over the frames; zoom is not supported")
+    first = posemath.blender_camera_from_krt(K[0], R[0], t[0], width, height)
+    data = bpy.data.cameras.get(name) or bpy.data.cameras.new(name)
+    data.sensor_fit, data.sensor_width, data.lens = first["sensor_fit"], first["sensor_width"], first["lens"]
+    data.shift_x, data.shift_y = first["shift_x"], first["shift_y"]
+    data.clip_start, data.clip_end = 0.01, 1000.0
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        obj = bpy.data.objects.new(name, data)
+    if obj.name not in context.scene.collection.objects:
+        context.scene.collection.objects.link(obj)
+    obj.rotation_mode = 'QUATERNION'
+    obj["keypose_width"], obj["keypose_height"] = int(width), int(height)
+    obj.matrix_world = Matrix(first["matrix_world"].tolist())
+    if len(R) > 1:
+        from scipy.spatial.transform import Rotation
+        world_rot = np.swapaxes(R, 1, 2) @ posemath.CV_TO_BLENDER_CAMERA
+        loc = -np.einsum("nji,nj->ni", R, t)                      # -R^T t
+        quat = posemath.hemisphere_continuous(Rotation.from_matrix(world_rot).as_quat(scalar_first=True))
+        action = anim_compat.new_action(f"{name} motion")
+        anim_compat.assign(obj, action)
+        curves = anim_compat.fcurves_for(action, obj)
+        frames = frame_start + np.arange(len(R), dtype=np.float64)
+        for i in range(3):
+            anim_compat.key_curve(curves, "location", i, "Object Transforms", frames, loc[:, i])
+        for i in range(4):
+            anim_compat.key_curve(curves, "rotation_quaternion", i, "Object Transforms", frames, quat[:, i])
+    return obj
+
+
+def camera_from_file(context, path, reference: bool = True, frame: int = 0):
+    """A camera from an .npz holding ``K, R, t`` (``K_ref, R_ref, t_ref`` for the reference).
+
+    Per-frame arrays (N, ...) animate the camera over all frames (``frame`` is ignored);
+    the image size comes from ``width``/``height`` in the file.
+    """
+    path = Path(bpy.path.abspath(str(path)))
+    suffix = "_ref" if reference else ""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in (f"K{suffix}", f"R{suffix}", f"t{suffix}", "width", "height") if k in data}
+    except (OSError, ValueError) as exc:
+        raise EngineError(f"{path}: cannot read camera parameters: {exc}") from None
+    missing = [k for k in (f"K{suffix}", f"R{suffix}", f"t{suffix}", "width", "height") if k not in arrays]
+    if missing:
+        raise EngineError(f"{path}: missing {missing}")
+    s = context.scene.keypose
+    start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else context.scene.frame_start
+    name = "Keypose Reference Camera" if reference else "Keypose Main Camera"
+    return camera_from_krt(context, name, arrays[f"K{suffix}"], arrays[f"R{suffix}"], arrays[f"t{suffix}"],
+                           int(arrays["width"]), int(arrays["height"]), frame_start=start)
+
+
+def _render_size(camera, clip) -> tuple:
+    if "keypose_width" in camera:
+        return int(camera["keypose_width"]), int(camera["keypose_height"])
+    if clip is not None:
+        return tracks.clip_size(clip)
+    raise EngineError(f"camera {camera.name}: unknown image size; build it from parameters or pick a reference clip")
+
+
+def _read_frame(source, i):
+    if source is None or not (0 <= i < len(source)):
+        return None
+    return source.read(i)
+
+
+def render_verification(context, *, every: int = 10, out_dir=None, engine: str = "BLENDER_WORKBENCH",
+                        result=None, max_height: int = 360):
+    """Generator: render and compose every ``every``-th frame; yields ``(done, total, label)``.
+
+    Writes ``<out_dir>/verify/frame_XXXXX.png`` per frame (and the raw
+    ``render_XXXXX.png``) plus ``contact_sheet.png``; the generator returns the written
+    paths (``StopIteration.value``).  Row ``i`` of ``result`` is scene frame
+    ``engine_to_scene_frame(clip, i)``.
+    """
+    from ..engine.frames import open_frames
+    s = context.scene.keypose
+    cam = s.ref_camera
+    if cam is None:
+        raise EngineError("no reference camera: pick one or build it from parameters")
+    arm = bpy.data.objects.get(armature.ARMATURE_NAME)
+    if arm is None:
+        raise EngineError("no 'Keypose Skeleton' armature: reconstruct or load a result first")
+    width, height = _render_size(cam, s.ref_clip)
+    out = Path(bpy.path.abspath(str(out_dir if out_dir is not None else s.output_dir))) / "verify"
+    out.mkdir(parents=True, exist_ok=True)
+    scene = context.scene
+    main_src = open_frames(tracks.video_path(s.clip)) if s.clip is not None else None
+    ref_src = open_frames(tracks.video_path(s.ref_clip)) if s.ref_clip is not None else None
+    j2d = None if result is None else np.asarray(result.get("joints_2d"), float)
+    conf = None if result is None or "confidence" not in result else np.asarray(result["confidence"], float)
+    first = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else scene.frame_start
+    n = int(len(j2d)) if j2d is not None else scene.frame_end - first + 1
+    rows = list(range(0, n, max(1, every)))
+
+    saved = (scene.camera, scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
+             scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
+             scene.frame_current)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = width, height, 100
+    scene.render.film_transparent = True
+    scene.render.image_settings.file_format = 'PNG'
+    scene.render.image_settings.color_mode = 'RGBA'
+    _set_engine(scene, engine)
+    written, tiles = [], []
+    try:
+        for done, row in enumerate(rows):
+            yield done, len(rows), f"Render verification: frame {row}"
+            scene.frame_set(first + row)
+            raw = out / f"render_{row:05d}.png"
+            scene.render.filepath = str(raw)
+            bpy.ops.render.render(write_still=True)
+            render = cv2.imread(str(raw), cv2.IMREAD_UNCHANGED)
+            if render is None:
+                raise EngineError(f"{raw}: the render was not written")
+            panels, labels = [], []
+            ref = _read_frame(ref_src, row)
+            if ref is not None:
+                panels.append(ref)
+                labels.append("reference video")
+            panels.append(compose.over_background(render))
+            labels.append("reconstruction (reference camera)")
+            frame = _read_frame(main_src, row)
+            if frame is not None:
+                if j2d is not None:
+                    frame = compose.draw_joints(frame, j2d[row], None if conf is None else conf[row])
+                panels.append(frame)
+                labels.append(f"input frame {row}")
+            tile = compose.side_by_side(panels, min(max_height, height), labels)
+            path = out / f"frame_{row:05d}.png"
+            cv2.imwrite(str(path), tile)
+            written.append(path)
+            tiles.append(tile)
+        sheet = out / "contact_sheet.png"
+        cv2.imwrite(str(sheet), compose.contact_sheet(tiles, columns=2 if len(panels) > 2 else 3))
+        written.append(sheet)
+        yield len(rows), len(rows), "Render verification: contact sheet"
+    finally:
+        (scene.camera, scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
+         scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
+         fc) = saved
+        scene.frame_set(fc)
+    return written
+
+
+def _set_engine(scene, engine: str) -> None:
+    scene.render.engine = engine
+    if engine == 'CYCLES':
+        scene.cycles.device = 'CPU'
+        scene.cycles.samples = 8
+        scene.cycles.use_denoising = False
+    else:
+        scene.display.shading.light = 'STUDIO'
+        scene.display.shading.color_type = 'MATERIAL'
+
+
+def verification_job(context) -> jobs.Job:
+    """The job of ``keypose.render_verification``: everything happens on the main thread."""
+    from ..engine import results
+    s = context.scene.keypose
+    result_file = Path(bpy.path.abspath(s.result_path))
+    result = results.load(result_file) if result_file.exists() else None
+    every, out_dir, engine = s.verify_every, s.output_dir, s.verify_engine
+
+    def apply(context, _value):
+        return render_verification(context, every=every, out_dir=out_dir, engine=engine, result=result)
+    return jobs.Job("Render verification", None, apply)

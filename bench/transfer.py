@@ -1,0 +1,180 @@
+"""Benchmark of stage 6 (joint transfer) on a ground-truth scene; run by hand, prints figures.
+
+    .venv/bin/python -m bench.transfer --scene out/scenes/cmu_002_07_300 [--loops 6]
+
+Keyframes: from the keyframe stage (``engine.analyse``) when ``--keyframes analysis`` and it is
+available, else ``engine.keyframes.select_keyframes`` on a truth-pose distance matrix (mean
+joint distance of the part after head/feet alignment, over the head-feet height).  Head and
+feet: ``engine.localise`` (``--loc localise``, default) or the truth (``--loc truth``).
+Annotations: the simulated annotator on the keyframes.  Edge elements: ``engine.edgels`` with
+regions learnt from the set-up frame, computed once per frame and held (they are small).
+
+Figures: median px error, PCK at 5% and 10% of the truth's person height over all frames
+(a missing joint counts as a miss), split into well-represented / other frames and joints
+occluded in the truth, for plain copy / transfer / transfer + refinement; the proposal score
+(leave-one-keyframe-out); and the time of 1800 frames (the scene looped).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from engine import annotate_sim, transfer as T
+from engine.edgels import body_transform, extract_edgels
+from engine.frames import open_frames
+from engine.keyframes import select_keyframes
+from engine.regions import learn_regions
+from engine.skeleton import JOINT_INDEX, LOWER_BODY, UPPER_BODY, J
+
+
+def truth_distance(joints_2d, head, feet, ids) -> np.ndarray:
+    """(N, N) float32 mean distance of joints ``ids`` in the body-normalised frame."""
+    body = np.stack([joints_2d[i] @ body_transform(head[i], feet[i])[:, :2].T + body_transform(head[i], feet[i])[:, 2]
+                     for i in range(len(head))])[:, ids]                       # (N, n, 2)
+    D = np.zeros((len(body), len(body)), np.float32)
+    for a in range(len(body)):  # rows one at a time: O(N^2) memory only for D itself
+        D[a] = np.linalg.norm(body[a][None] - body, axis=2).mean(axis=1)
+    return D
+
+
+class Looped:
+    """A FrameSource repeated ``loops`` times (for timing 1800 frames out of 300)."""
+
+    def __init__(self, src, loops):
+        self.src, self.loops = src, loops
+        self.size, self.fps = src.size, src.fps
+
+    def __len__(self):
+        return len(self.src) * self.loops
+
+    def read(self, i):
+        return self.src.read(i % len(self.src))
+
+    def __iter__(self):
+        for i in range(len(self)):
+            yield i, self.read(i)
+
+
+def tile(kset, loops, n):
+    from engine.keyframes import KeyframeSet
+    return KeyframeSet(frames=kset.frames, assign=np.tile(kset.assign, loops), well=np.tile(kset.well, loops),
+                       interp=np.tile(kset.interp, loops), beta=kset.beta, cost=kset.cost)
+
+
+def scores(joints, truth2d, height, mask):
+    """median px, PCK@5%, PCK@10%, coverage over entries of ``mask (N, J)``."""
+    err = np.linalg.norm(joints - truth2d, axis=2)
+    e = err[mask]
+    h = np.broadcast_to(height[:, None], err.shape)[mask]
+    present = np.isfinite(e)
+    if e.size == 0:
+        return (np.nan,) * 4
+    miss = np.where(present, e, np.inf)
+    return (float(np.median(e[present])) if present.any() else np.nan,
+            float((miss <= 0.05 * h).mean()), float((miss <= 0.10 * h).mean()), float(present.mean()))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", default="out/scenes/cmu_002_07_300")
+    ap.add_argument("--loops", type=int, default=6, help="repeat the scene for the timing run")
+    ap.add_argument("--loc", choices=("localise", "truth"), default="localise")
+    ap.add_argument("--keyframes", choices=("analysis", "truth"), default="truth")
+    ap.add_argument("--alpha", type=float, default=0.95)
+    ap.add_argument("--no-timing", action="store_true")
+    args = ap.parse_args(argv)
+
+    scene = Path(args.scene)
+    truth = dict(np.load(scene / "truth.npz"))
+    src = open_frames(scene / "main")
+    n = len(src)
+    t2d = truth["joints_2d"].astype(float)
+    height = truth["height_px"].astype(float)
+    visible = truth["visible"].astype(bool)
+    setup = annotate_sim.setup_marks(truth, 0)
+
+    t0 = time.perf_counter()
+    if args.loc == "localise":
+        from engine.localise import localise
+        loc = localise(src, setup)
+        head, feet, lost = loc.head, loc.feet, np.zeros(n, bool)
+        lost = ~(np.isfinite(head).all(1) & np.isfinite(feet).all((1, 2)))
+    else:
+        head, feet, lost = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float), np.zeros(n, bool)
+    t_loc = time.perf_counter() - t0
+
+    regions = learn_regions(src.read(setup["frame"]), setup)
+    t0 = time.perf_counter()
+    cache = {i: extract_edgels(img, regions, head[i], feet[i]) for i, img in src}
+    t_edg = time.perf_counter() - t0
+    edgels_of = lambda i, image: cache[i % n]  # noqa: E731
+
+    th, tf = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
+    D = {"upper": truth_distance(t2d, th, tf, UPPER_BODY), "lower": truth_distance(t2d, th, tf, LOWER_BODY)}
+    ks = {p: select_keyframes(D[p], alpha=args.alpha, fps=src.fps) for p in D}
+    frames = np.union1d(ks["upper"].frames, ks["lower"].frames)
+    parts = [[p for p in ("upper", "lower") if f in ks[p].frames] for f in frames]
+    ann = annotate_sim.simulate(truth, frames, parts=parts)
+    print(f"scene {scene} ({n} frames {src.size[0]}x{src.size[1]}), person height "
+          f"{np.median(height):.0f} px median; localisation {args.loc}; keyframes upper {len(ks['upper'].frames)}, "
+          f"lower {len(ks['lower'].frames)}")
+
+    well = np.zeros((n, J), bool)
+    well[:, UPPER_BODY] = ks["upper"].well[:, None]
+    well[:, LOWER_BODY] = ks["lower"].well[:, None]
+    keyed = np.zeros((n, J), bool)
+    keyed[np.isin(np.arange(n), frames)] = True
+    groups = {"all": np.ones((n, J), bool), "well-represented": well, "other": ~well,
+              "occluded (truth)": ~visible, "non-keyframes": ~keyed}
+    print(f"{'method':<10} {'frames':<18} {'median px':>9} {'PCK@5%':>7} {'PCK@10%':>8} {'present':>8}")
+    results = {}
+    for method in T.METHODS:
+        t0 = time.perf_counter()
+        joints, conf = T.transfer_arrays(src, head, feet, lost, ks["upper"], ks["lower"], ann, edgels_of, method=method)
+        dt = time.perf_counter() - t0
+        results[method] = (joints, conf)
+        for name, mask in groups.items():
+            med, p5, p10, cov = scores(joints, t2d, height, mask)
+            print(f"{method:<10} {name:<18} {med:9.2f} {100 * p5:6.1f}% {100 * p10:7.1f}% {100 * cov:7.1f}%")
+        print(f"{'':<10} ({dt:.1f} s for {n} frames)")
+
+    # Confidence as a predictor of error (full method).
+    joints, conf = results["full"]
+    err = np.linalg.norm(joints - t2d, axis=2) / height[:, None]
+    have = np.isfinite(err)
+    for lo, hi in ((0, 0.3), (0.3, 0.6), (0.6, 0.8), (0.8, 1.01)):
+        m = have & (conf >= lo) & (conf < hi)
+        if m.any():
+            print(f"confidence [{lo:.1f},{hi:.1f}): {m.sum():6d} joints, PCK@5% {100 * (err[m] <= 0.05).mean():5.1f}%, "
+                  f"median {np.median(err[m]) * 100:.2f}% of height")
+
+    # Proposals: each keyframe left out in turn, proposed from the others.
+    hits, total = 0, 0
+    for f in frames:
+        rest = annotate_sim.simulate(truth, [g for g in frames if g != f])
+        pj, pc = T.propose_arrays(int(f), src, head, feet, D["upper"], D["lower"], rest, edgels_of)
+        e = np.linalg.norm(pj - t2d[f], axis=1)
+        hits += int((np.where(np.isfinite(e), e, np.inf) <= 0.05 * height[f]).sum())
+        total += J
+    print(f"proposals (leave-one-keyframe-out, {len(frames)} keyframes): {100 * hits / total:.1f}% of joints "
+          f"within 5% of height")
+
+    if not args.no_timing:
+        loops = args.loops
+        big = Looped(src, loops)
+        t0 = time.perf_counter()
+        T.transfer_arrays(big, np.tile(head, (loops, 1)), np.tile(feet, (loops, 1, 1)), np.tile(lost, loops),
+                          tile(ks["upper"], loops, n), tile(ks["lower"], loops, n), ann, edgels_of)
+        dt = time.perf_counter() - t0
+        print(f"timing: {len(big)} frames {src.size[0]}x{src.size[1]} transfer (full, edgels cached) {dt:.1f} s "
+              f"= {1e3 * dt / len(big):.1f} ms/frame; edge elements {1e3 * t_edg / n:.1f} ms/frame "
+              f"(would add {t_edg * loops:.1f} s uncached); localisation {t_loc:.1f} s for {n}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""All-pairs pose distance matrices A, B, C, D (paper sections 4.1-4.2), vectorised.
+
+For frames i, j and a body part (upper or lower), each edge element of i is matched to the
+closest element of j of the same colour region whose orientation differs by less than 45
+degrees, after aligning both frames by head and feet.  Matches farther than :data:`TAU`
+(a fraction of the head-to-feet distance) are refused.
+
+- ``A(i, j)``: share of elements matched, ``B(i, j)``: mean distance of the matches (in units of
+  the head-to-feet distance), both over the two directions together (i's elements in j and j's
+  in i, weighted by their counts), so A and B are symmetric.  With no match at all B is TAU.
+- ``C = A B + (1 - A) max(B)``.
+- ``D``: every row and column of C replaced by the mean of the rows/columns of the frames closer
+  than beta (``C < beta``, the frame itself included): ``D = S C S^T``, S the row-normalised
+  neighbour matrix (sparse).
+
+How (method-notes section 8): every frame goes into the body-normalised frame (head (0, 0),
+feet midpoint (0, 1)) on a grid of :data:`GRID` cells per unit.  Each frame j gets truncated
+distance transforms (``cv2.distanceTransform``) per colour region x orientation bin; the map of
+bin k holds j's elements whose direction is within 45 degrees of bin k's centre.  An element of
+frame i in bin k then finds its match distance by one look-up in j's map (label, k) at its cell.
+For all pairs these look-ups are one sparse x dense product: a CSR matrix of i's elements (rows
+= frame x part, columns = (label, bin, cell)) times, per block of target frames, the dense
+"matched" and "matched distance" maps restricted to the cells some element uses.  Cost grows as
+(elements per frame) x N^2; memory as the N^2 float32 outputs plus one bounded block.
+
+The bin approximation: an element at angle phi in bin k (centre c_k, ``|phi - c_k| <= 22.5``)
+matches elements at angle theta with ``|theta - c_k| < 45``: always when ``|theta - phi| < 22.5``,
+never beyond 67.5 degrees (45 on average), as the exact :func:`engine.edgels.match_edgels` does
+with its strict 45.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import scipy.sparse as sp
+
+from . import EngineError
+from .edgels import SAMPLES_PER_HEIGHT, EdgelSet
+from .keyframes import choose_beta
+from .progress import report
+
+GRID = SAMPLES_PER_HEIGHT
+"""Cells per body unit (head-to-feet distance): one cell per boundary sample."""
+X_RANGE = (-0.8, 0.8)
+"""Body-frame extent across: arm span is about the standing height (~1.1 units)."""
+Y_RANGE = (-0.5, 1.15)
+"""Body-frame extent along the body: hands raised above the head to below the soles."""
+TAU = 0.2
+"""Matching cut-off in body units: about a forearm (0.146 of standing height ~ 0.16 units)
+plus a hand; a contour displaced further belongs to a different pose."""
+N_BINS = 8
+MAX_ANGLE_DEG = 45.0
+PARTS = ("upper", "lower")
+_BLOCK_BYTES = 96 << 20  # dense block of target maps per product: bounded memory whatever N
+
+
+def _grid_shape():
+    w = int(round((X_RANGE[1] - X_RANGE[0]) * GRID))
+    h = int(round((Y_RANGE[1] - Y_RANGE[0]) * GRID))
+    return h, w
+
+
+def _cells(pts):
+    """Grid cell (gx, gy) of body-frame points and whether they fall on the grid."""
+    h, w = _grid_shape()
+    gx = np.floor((pts[:, 0] - X_RANGE[0]) * GRID).astype(np.int64)
+    gy = np.floor((pts[:, 1] - Y_RANGE[0]) * GRID).astype(np.int64)
+    inside = (gx >= 0) & (gx < w) & (gy >= 0) & (gy < h)
+    return gx, gy, inside
+
+
+def _angles(tan):
+    return np.mod(np.arctan2(tan[:, 1], tan[:, 0]), 2 * np.pi)
+
+
+def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
+    """Directed match counts and distance sums for all ordered frame pairs, both parts.
+
+    Parameters
+    ----------
+    edgels : EdgelSet
+        Per-frame elements and body transforms (frames with ``valid`` False have none).
+    n_labels : int, optional
+        Number of colour regions; default from the data.
+    progress : callable, optional
+
+    Returns
+    -------
+    count : ndarray of shape (2, N, N), float32
+        ``count[p, i, j]``: elements of frame i in part p with a match in frame j.
+    total : ndarray of shape (2, N, N), float32
+        Sum of those matches' distances, body units.
+    n : ndarray of shape (2, N), float32
+        Elements of frame i in part p (on the grid).
+    """
+    N = len(edgels)
+    hg, wg = _grid_shape()
+    pts, tan, frame = edgels.body_frame()
+    labels = edgels.labels.astype(np.int64)
+    part = edgels.part.astype(np.int64)
+    R = int(n_labels if n_labels is not None else (labels.max() + 1 if labels.size else 1))
+    if labels.size and (labels.min() < 0 or labels.max() >= R):
+        raise EngineError(f"edge element labels must be in 0..{R - 1}, got {labels.min()}..{labels.max()}")
+    gx, gy, inside = _cells(pts)
+    pts, frame, labels, part, gx, gy = (a[inside] for a in (pts, frame, labels, part, gx, gy))
+    ang = _angles(tan[inside])
+    width = 2 * np.pi / N_BINS
+    qbin = np.round(ang / width).astype(np.int64) % N_BINS     # nearest bin centre k * width
+    cell = gy * wg + gx
+    P = R * N_BINS * hg * wg
+    qcol = (labels * N_BINS + qbin) * (hg * wg) + cell
+
+    count = np.zeros((2, N, N), np.float32)
+    total = np.zeros((2, N, N), np.float32)
+    n = np.zeros((2, N), np.float32)
+    if qcol.size == 0:
+        return count, total, n
+    used, col = np.unique(qcol, return_inverse=True)
+    rows = 2 * frame + part
+    E = sp.csr_matrix((np.ones(len(col), np.float32), (rows, col)), shape=(2 * N, len(used)))
+    E.sum_duplicates()
+    np.add.at(n, (part, frame), 1.0)
+
+    # Target maps: element at theta joins every bin whose centre is < MAX_ANGLE_DEG away.
+    diff = np.abs(((ang[:, None] - np.arange(N_BINS) * width) + np.pi) % (2 * np.pi) - np.pi)
+    t_el, t_bin = np.nonzero(diff < np.deg2rad(MAX_ANGLE_DEG))
+    t_frame, t_tile, t_y, t_x = frame[t_el], labels[t_el] * N_BINS + t_bin, gy[t_el], gx[t_el]
+    order = np.argsort(t_frame, kind="stable")
+    t_frame, t_tile, t_y, t_x = t_frame[order], t_tile[order], t_y[order], t_x[order]
+    t_start = np.searchsorted(t_frame, np.arange(N + 1))
+
+    tau_cells = TAU * GRID
+    pad = int(np.ceil(tau_cells)) + 1  # rows between stacked tiles: no map sees another's edges
+    tiles = R * N_BINS
+    nj = int(max(1, min(N, _BLOCK_BYTES // (4 * max(len(used) * 2, tiles * (hg + pad) * wg)))))
+    for j0 in range(0, N, nj):
+        j1 = min(N, j0 + nj)
+        m = j1 - j0
+        mosaic = np.full((m, tiles, hg + pad, wg), 255, np.uint8)
+        s = slice(t_start[j0], t_start[j1])
+        mosaic[t_frame[s] - j0, t_tile[s], t_y[s], t_x[s]] = 0
+        dt = cv2.distanceTransform(mosaic.reshape(-1, wg), cv2.DIST_L2, cv2.DIST_MASK_5)
+        dt = dt.reshape(m, tiles, hg + pad, wg)[:, :, :hg, :].reshape(m, P)[:, used]  # (m, P_used)
+        matched = dt < tau_cells
+        V = np.empty((len(used), 2 * m), np.float32)
+        V[:, :m] = matched.T
+        V[:, m:] = (np.where(matched, dt, 0.0) * (1.0 / GRID)).T
+        out = np.asarray(E @ V)  # (2N, 2m)
+        count[0, :, j0:j1] = out[0::2, :m]
+        count[1, :, j0:j1] = out[1::2, :m]
+        total[0, :, j0:j1] = out[0::2, m:]
+        total[1, :, j0:j1] = out[1::2, m:]
+        report(progress, j1, N, "distance matrices")
+    return count, total, n
+
+
+def combine(count: np.ndarray, total: np.ndarray, n: np.ndarray):
+    """A, B, C of one part from the directed sums, both directions together.
+
+    Parameters
+    ----------
+    count, total : ndarrays of shape (N, N), float32
+    n : ndarray of shape (N,)
+
+    Returns
+    -------
+    A, B, C : ndarrays of shape (N, N), float32
+    """
+    matched = count + count.T
+    dist = total + total.T
+    n_pair = n[:, None] + n[None, :]
+    A = np.divide(matched, n_pair, out=np.zeros_like(matched), where=n_pair > 0)
+    B = np.divide(dist, matched, out=np.full_like(matched, TAU), where=matched > 0)
+    B = np.minimum(B, TAU)  # float rounding: a mean of distances < TAU stays < TAU
+    C = A * B + (1.0 - A) * B.max()
+    return A.astype(np.float32), B.astype(np.float32), C.astype(np.float32)
+
+
+def smooth(C: np.ndarray, beta: float) -> np.ndarray:
+    """D of section 4.2: rows and columns of C averaged over the frames closer than beta.
+
+    Parameters
+    ----------
+    C : ndarray of shape (N, N)
+    beta : float
+
+    Returns
+    -------
+    D : ndarray of shape (N, N), float32
+        ``S C S^T`` with ``S[i] = [C(i, .) < beta or = i] / count``; symmetric when C is.
+    """
+    N = C.shape[0]
+    near = sp.csr_matrix(C < beta, dtype=np.float32)
+    near = (near + sp.identity(N, np.float32, format="csr")).astype(bool).astype(np.float32)
+    S = sp.diags(1.0 / np.asarray(near.sum(axis=1)).ravel()) @ near
+    SC = np.asarray(S @ C, np.float32)                 # rows averaged
+    D = np.asarray(S @ SC.T, np.float32).T             # then columns: (S (S C)^T)^T = S C S^T
+    return np.ascontiguousarray(0.5 * (D + D.T)) if np.allclose(C, C.T) else np.ascontiguousarray(D)
+
+
+def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=None, T=None, progress=None) -> dict:
+    """A, B, C, D for the upper and the lower body.
+
+    Parameters
+    ----------
+    edgels : EdgelSet
+    n_labels : int, optional
+    beta : float or dict, optional
+        Threshold for D (one value or ``{"upper": b, "lower": b}``); default
+        :func:`engine.keyframes.choose_beta` of each part's C.
+    fps, T : optional
+        Passed to :func:`choose_beta`.
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        ``{"upper": {"A", "B", "C", "D"}, "lower": {...}, "beta": {"upper": b, "lower": b}}``,
+        matrices (N, N) float32.
+    """
+    if len(edgels) == 0:
+        raise EngineError("distance matrices: no frames")
+    count, total, n = directed_sums(edgels, n_labels, progress)
+    out = {"beta": {}}
+    for p, name in enumerate(PARTS):
+        A, B, C = combine(count[p], total[p], n[p])
+        b = beta.get(name) if isinstance(beta, dict) else beta
+        b = choose_beta(C, fps=fps, T=T) if b is None else float(b)
+        out[name] = {"A": A, "B": B, "C": C, "D": smooth(C, b)}
+        out["beta"][name] = b
+    return out

@@ -1,0 +1,286 @@
+"""Keyframe selection from a pose distance matrix (paper section 4.3) and each frame's keyframe (4.4).
+
+A frame ``i`` is *well-represented* by a keyframe ``k`` when ``D(k, i) < beta``; the set of
+well-represented frames is W.  Frames between two well-represented frames fewer than ``T``
+frames apart can be interpolated (the set J).  Keyframes are added greedily, each time the one
+that minimises the cost ``C_K`` of equation (2) (every frame's distance to its previous plus its
+next well-represented frame), until ``|W u J| >= alpha * N`` (equation (1)).
+
+Ends of the sequence in ``C_K``: a frame with no well-represented frame before it (after it)
+counts its distance to a virtual well-represented frame at index ``-1`` (at ``N``).  An uncovered
+stretch of ``e`` frames at either end then costs about ``e**2``, the same as an uncovered gap of
+``e`` frames in the middle, so the greedy neither neglects nor over-weights the ends; with no
+keyframes ``C_K = N (N + 1)``, the largest it can be.  The virtual frames count only in the cost,
+never in J (criterion (1) is the paper's, unchanged).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import EngineError
+
+REFERENCE_FPS = 25.0
+"""The frame rate at which the paper's T = 10 was set."""
+REFERENCE_T = 10
+_CHUNK_ELEMENTS = 1 << 22  # candidate rows x N per vectorised block: bounded memory for large N
+
+
+@dataclass
+class KeyframeSet:
+    """Keyframes chosen for one body part, and how every frame relates to them.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (K,), int
+        Keyframe indices, sorted ascending, unique.
+    assign : ndarray of shape (N,), int
+        Index into ``frames`` of each frame's closest keyframe by ``D(k, i)`` (an unmeasured
+        frame takes that of the nearest measured frame in time).
+    well : ndarray of shape (N,), bool
+        W: frames within ``beta`` of some keyframe (keyframes included).
+    interp : ndarray of shape (N,), bool
+        J: frames not in W lying between two frames of W fewer than ``T`` frames apart.
+    beta : float
+        Well-represented threshold used.
+    cost : float
+        Final ``C_K`` of equation (2), ends treated as in the module docstring.
+    T : int
+        Interpolation span in frames of this sequence.
+    alpha : float
+        Required share of W u J.
+    order : ndarray of shape (K,), int
+        Keyframe indices in the order the greedy picked them (first = most useful).
+    """
+    frames: np.ndarray
+    assign: np.ndarray
+    well: np.ndarray
+    interp: np.ndarray
+    beta: float
+    cost: float
+    T: int = REFERENCE_T
+    alpha: float = 0.95
+    order: np.ndarray = None
+
+    @property
+    def covered(self) -> np.ndarray:
+        """(N,) bool: W u J."""
+        return self.well | self.interp
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.assign.shape[0])
+
+    def to_arrays(self, prefix: str = "") -> dict:
+        """Arrays for ``np.savez`` (inverse: :func:`from_arrays`)."""
+        return {f"{prefix}frames": self.frames, f"{prefix}assign": self.assign,
+                f"{prefix}well": self.well, f"{prefix}interp": self.interp,
+                f"{prefix}order": self.order,
+                f"{prefix}scalars": np.array([self.beta, self.cost, self.T, self.alpha], np.float64)}
+
+
+def from_arrays(arrays, prefix: str = "") -> KeyframeSet:
+    """Rebuild a :class:`KeyframeSet` from :meth:`KeyframeSet.to_arrays` output (or an npz)."""
+    beta, cost, T, alpha = (float(v) for v in arrays[f"{prefix}scalars"])
+    return KeyframeSet(frames=np.asarray(arrays[f"{prefix}frames"], np.int64),
+                       assign=np.asarray(arrays[f"{prefix}assign"], np.int64),
+                       well=np.asarray(arrays[f"{prefix}well"], bool),
+                       interp=np.asarray(arrays[f"{prefix}interp"], bool),
+                       beta=beta, cost=cost, T=int(T), alpha=alpha,
+                       order=np.asarray(arrays[f"{prefix}order"], np.int64))
+
+
+def scaled_T(fps=None, T=None) -> int:
+    """Interpolation span in frames: ``T`` if given, else the paper's 10 frames at 25 fps scaled to ``fps``."""
+    if T is not None:
+        T = int(T)
+        if T < 1:
+            raise EngineError(f"T must be at least 1 frame, got {T}")
+        return T
+    fps = REFERENCE_FPS if fps is None or not np.isfinite(fps) or fps <= 0 else float(fps)
+    return max(1, int(round(REFERENCE_T * fps / REFERENCE_FPS)))
+
+
+def choose_beta(C: np.ndarray, fps=None, T=None) -> float:
+    """The well-represented threshold beta, from the data.
+
+    Rule: beta is the median, over frames ``i``, of ``C(i, i + h)`` with ``h = max(1, T // 2)``:
+    the typical pose change over half the interpolation span.  A frame of W is then no further
+    from its keyframe than a frame usually is from one ``T/2`` frames away, which is the error
+    the interpolation of J (gaps shorter than T) already accepts.  It adapts to the motion's
+    speed, the frame rate (through T) and the distance's own units; a sequence standing still
+    gets a small beta, a fast one a larger beta.
+
+    Parameters
+    ----------
+    C : ndarray of shape (N, N)
+        Distance matrix (C or D of section 4.2), symmetric, finite.
+    fps : float, optional
+        Frame rate; scales T as in :func:`scaled_T`.
+    T : int, optional
+        Interpolation span in frames, overriding the fps rule.
+
+    Returns
+    -------
+    beta : float
+        Positive threshold.
+    """
+    C = _check_square(C, "C")
+    n = C.shape[0]
+    h = max(1, scaled_T(fps, T) // 2)
+    h = min(h, n - 1)
+    if h < 1:
+        return 1.0  # one frame: any positive beta makes it well-represented by itself
+    band = np.diagonal(C, offset=h)
+    band_t = np.diagonal(C, offset=-h)
+    beta = float(np.median(0.5 * (band.astype(np.float64) + band_t)))
+    if not beta > 0:
+        # Identical frames (a still scene): beta must still admit D(k, k) = 0 and exact repeats.
+        positive = C[C > 0]
+        beta = float(positive.min()) if positive.size else 1.0
+    return beta
+
+
+def _check_square(D, name: str) -> np.ndarray:
+    D = np.asarray(D)
+    if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape[0] == 0:
+        raise EngineError(f"{name} must be a non-empty square (N, N) matrix, got shape {D.shape}")
+    bad = np.argwhere(~np.isfinite(D))
+    if bad.size:
+        i, j = bad[0]
+        raise EngineError(f"{name} is not finite at frames ({i}, {j})")
+    return D
+
+
+def _prev_next(W: np.ndarray):
+    """Nearest well-represented frame strictly before / after each frame, per row.
+
+    Parameters
+    ----------
+    W : ndarray of shape (R, N), bool
+
+    Returns
+    -------
+    prev, nxt : ndarrays of shape (R, N), int32
+        ``prev[r, i]`` = largest f < i with W[r, f], else -1; ``nxt[r, i]`` = smallest f > i, else N.
+    """
+    R, n = W.shape
+    idx = np.arange(n, dtype=np.int32)
+    last = np.maximum.accumulate(np.where(W, idx, -1).astype(np.int32), axis=1)   # largest f <= i
+    first = np.minimum.accumulate(np.where(W, idx, n).astype(np.int32)[:, ::-1], axis=1)[:, ::-1]  # smallest f >= i
+    prev = np.empty_like(last)
+    prev[:, 0] = -1
+    prev[:, 1:] = last[:, :-1]
+    nxt = np.empty_like(first)
+    nxt[:, -1] = n
+    nxt[:, :-1] = first[:, 1:]
+    return prev, nxt
+
+
+def _cost_rows(W: np.ndarray) -> np.ndarray:
+    """(R,) cost C_K of equation (2) for each row of W (R, N), ends as in the module docstring."""
+    prev, nxt = _prev_next(W)
+    # sum_i (i - prev_i) + (next_i - i) = sum_i (next_i - prev_i)
+    return (nxt.astype(np.int64) - prev).sum(axis=1)
+
+
+def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
+    """J for one W (N,): frames not in W between two W frames fewer than T apart."""
+    prev, nxt = _prev_next(W[None])
+    n = W.shape[0]
+    return (~W) & (prev[0] >= 0) & (nxt[0] < n) & ((nxt[0] - prev[0]) < T)
+
+
+def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=None,
+                     valid=None, progress=None) -> KeyframeSet:
+    """Greedy keyframe selection of equations (1)-(4).
+
+    Parameters
+    ----------
+    D : ndarray of shape (N, N)
+        Pose distance matrix (section 4.2), finite, ``D(k, i)`` = distance of frame i from k.
+    alpha : float
+        Share of frames that must be in W u J, in (0, 1].
+    T : int, optional
+        Interpolation span in frames of this sequence.  Default: 10 frames at 25 fps, scaled
+        to ``fps`` (:func:`scaled_T`).
+    beta : float, optional
+        Well-represented threshold; default :func:`choose_beta` on ``D``.
+    fps : float, optional
+        Frame rate, used only to scale the default T.
+    valid : ndarray of shape (N,), bool, optional
+        Frames that were measured.  The others (decode failure, subject lost) never become
+        keyframes nor well-represented, but still count in N and can be interpolated (J).
+        If alpha * N cannot be reached with them excluded, selection stops once every valid
+        frame is well-represented (check ``covered.sum()`` against ``alpha * N``).
+    progress : callable, optional
+        ``progress(done, total, label)`` per keyframe added (total = frames to cover).
+
+    Returns
+    -------
+    KeyframeSet
+
+    Notes
+    -----
+    Each step evaluates every candidate at once: ``W_K | (D[k] < beta)`` for all k, then the
+    nearest well-represented frame before/after each frame by running max/min along rows.  That
+    is O(N^2) per keyframe, in row blocks so memory stays bounded.  Ties go to the lowest frame.
+    A keyframe always well-represents itself, so every step grows W and the loop ends after at
+    most N steps.
+    """
+    from .progress import report
+
+    D = _check_square(D, "D")
+    n = D.shape[0]
+    if not (0.0 < float(alpha) <= 1.0):
+        raise EngineError(f"alpha must be in (0, 1], got {alpha}")
+    T = scaled_T(fps, T)
+    beta = choose_beta(D, fps=fps, T=T) if beta is None else float(beta)
+    if not np.isfinite(beta) or beta <= 0:
+        raise EngineError(f"beta must be a positive number, got {beta}")
+    need = int(np.ceil(alpha * n - 1e-9))
+    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+    if not valid.any():
+        raise EngineError("no frame was measured (all failed to decode or lost the subject): no keyframes")
+    # The most W u J can ever be: every valid frame well-represented.
+    need = min(need, int((valid | _interpolatable(valid, T)).sum()))
+    barred = ~valid
+
+    W = np.zeros(n, bool)
+    chosen: list[int] = []
+    cost = float(n) * (n + 1)
+    block = max(1, _CHUNK_ELEMENTS // n)
+    diag = np.arange(n)
+    while True:
+        covered = int((W | _interpolatable(W, T)).sum())
+        report(progress, min(covered, need), need, "keyframes")
+        if covered >= need:
+            break
+        best_cost, best_k = None, -1
+        for start in range(0, n, block):
+            rows = slice(start, min(start + block, n))
+            cand = ((D[rows] < beta) & valid) | W
+            cand[diag[rows] - start, diag[rows]] = True  # a keyframe represents itself
+            c = _cost_rows(cand)
+            c[np.isin(diag[rows], chosen) | barred[rows]] = np.iinfo(np.int64).max
+            j = int(np.argmin(c))
+            if best_cost is None or c[j] < best_cost:
+                best_cost, best_k = int(c[j]), start + j
+        chosen.append(best_k)
+        W |= (D[best_k] < beta) & valid
+        W[best_k] = True
+        cost = float(best_cost)
+
+    frames = np.array(sorted(chosen), dtype=np.int64)
+    assign = np.argmin(D[frames], axis=0).astype(np.int64)
+    if barred.any():
+        # D says nothing about an unmeasured frame: it takes the keyframe of the nearest measured one.
+        prev, nxt = _prev_next(valid[None])
+        prev, nxt = prev[0], nxt[0]
+        idx = np.arange(n)
+        near = np.where((prev >= 0) & ((nxt >= n) | (idx - prev <= nxt - idx)), prev, nxt)
+        assign[barred] = assign[near[barred]]
+    return KeyframeSet(frames=frames, assign=assign, well=W.copy(), interp=_interpolatable(W, T),
+                       beta=beta, cost=cost, T=T, alpha=float(alpha),
+                       order=np.array(chosen, dtype=np.int64))

@@ -1,0 +1,183 @@
+"""3D key poses from annotated 2D joints: Taylor (CVIU 2000), scaled orthographic projection.
+
+Under scaled orthography a link of 3D length ``l`` whose ends project ``du`` pixels apart has
+relative depth ``dZ = sign * sqrt(l**2 - |du|**2 / s**2)``; ``s`` (pixels per length unit) must
+be at least ``s_min = max_k |du_k| / l_k`` for every square root to be real.  Taylor's usual
+choice is ``s = s_min``: the most stretched link then lies in the image plane.  We take
+``s = margin * s_min``.  The default ``margin = 1`` is that choice; a margin above 1 shrinks the
+figure in the image plane and tilts every link out of it (useful when one limb's projected
+length is known to be inflated, e.g. by perspective or by a mis-click), below 1 is not allowed
+because some depth would be imaginary.  The sign of each ``dZ`` is the annotation's depth flag
+(+1 "away": the child end is deeper, camera z forward).
+
+Coordinates of the result are the camera frame of :mod:`engine.results`: x right, y down,
+z away, in the units of the limb lengths, with ``x, y = pixel / s`` and the pelvis at ``z = 0``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import EngineError
+from .skeleton import J, JOINT_NAMES, L, LINK_NAMES, LINKS, ROOT
+
+DEFAULT_MARGIN = 1.0
+"""Taylor's choice s = s_min (see the module docstring)."""
+
+
+def check_lengths(lengths) -> np.ndarray:
+    """Validate limb lengths.
+
+    Parameters
+    ----------
+    lengths : array_like of shape (L,)
+
+    Returns
+    -------
+    ndarray of shape (L,), float64
+
+    Raises
+    ------
+    EngineError
+        Wrong shape, or a length that is not a positive finite number (naming the link).
+    """
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if lengths.shape != (L,):
+        raise EngineError(f"limb lengths have shape {lengths.shape}, expected ({L},)")
+    bad = np.flatnonzero(~(np.isfinite(lengths) & (lengths > 0)))
+    if bad.size:
+        k = bad[0]
+        raise EngineError(f"limb length of {LINK_NAMES[k]} must be a positive number, got {lengths[k]!r}")
+    return lengths
+
+
+def forward_kinematics(root: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Joint positions from a root position and one unit direction per link.
+
+    Parameters
+    ----------
+    root : ndarray of shape (..., 3)
+        Pelvis position.
+    directions : ndarray of shape (..., L, 3)
+        Unit vector from each link's parent joint to its child joint.
+    lengths : ndarray of shape (L,)
+
+    Returns
+    -------
+    joints : ndarray of shape (..., J, 3)
+        Every link has exactly its length (up to rounding) by construction.
+    """
+    root = np.asarray(root, dtype=np.float64)
+    vec = np.asarray(directions, dtype=np.float64) * np.asarray(lengths, dtype=np.float64)[:, None]
+    joints = np.empty(vec.shape[:-2] + (J, 3))
+    joints[..., ROOT, :] = root
+    for k, (p, c) in enumerate(LINKS):  # parents first, so joints[..., p] is already set
+        joints[..., c, :] = joints[..., p, :] + vec[..., k, :]
+    return joints
+
+
+def link_directions(joints: np.ndarray) -> np.ndarray:
+    """Unit direction of every link, parent to child.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (..., J, 3)
+
+    Returns
+    -------
+    ndarray of shape (..., L, 3)
+        A zero-length link gets the image "up" direction (0, -1, 0) rather than NaN.
+    """
+    vec = joints[..., LINKS[:, 1], :] - joints[..., LINKS[:, 0], :]
+    norm = np.linalg.norm(vec, axis=-1, keepdims=True)
+    up = np.broadcast_to(np.array([0.0, -1.0, 0.0]), vec.shape)
+    return np.where(norm > 1e-12, vec / np.maximum(norm, 1e-300), up)
+
+
+def scale_bounds(joints_2d: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Taylor's lower bound on the scale, ``s_min = max_k |du_k| / l_k``, per frame.
+
+    Parameters
+    ----------
+    joints_2d : ndarray of shape (K, J, 2)
+    lengths : ndarray of shape (L,)
+
+    Returns
+    -------
+    s_min : ndarray of shape (K,)
+    """
+    du = joints_2d[:, LINKS[:, 1]] - joints_2d[:, LINKS[:, 0]]
+    return (np.linalg.norm(du, axis=-1) / lengths).max(axis=1)
+
+
+def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None):
+    """Taylor's reconstruction of each keyframe's 3D pose.
+
+    Parameters
+    ----------
+    joints_2d : array_like of shape (K, J, 2)
+        Annotated joints in pixels (x, y); every joint must be given.
+    depth : array_like of shape (K, L)
+        Depth flag per link: +1 child away from the camera, -1 toward it; 0 (not given) is
+        an error.
+    lengths : array_like of shape (L,)
+        Relative limb lengths, all positive.
+    margin : float
+        ``s = margin * s_min``, at least 1 (module docstring).
+    frames : array_like of shape (K,), optional
+        Video frame of each row, used only to name the frame in error messages.
+
+    Returns
+    -------
+    joints_3d : ndarray of shape (K, J, 3)
+        Camera frame, units of ``lengths``; ``x, y = pixel / s``, pelvis ``z = 0``.
+    s : ndarray of shape (K,)
+        Pixels per length unit of each keyframe.
+
+    Raises
+    ------
+    EngineError
+        A missing joint or depth flag (naming frame and joint/link), bad lengths, a margin
+        below 1, or a frame whose joints all coincide (no finite scale exists).
+    """
+    x = np.asarray(joints_2d, dtype=np.float64)
+    flags = np.asarray(depth)
+    lengths = check_lengths(lengths)
+    if x.ndim != 3 or x.shape[1:] != (J, 2):
+        raise EngineError(f"keyframe joints have shape {x.shape}, expected (K, {J}, 2)")
+    k = x.shape[0]
+    if flags.shape != (k, L):
+        raise EngineError(f"depth flags have shape {flags.shape}, expected ({k}, {L})")
+    names = np.arange(k) if frames is None else np.asarray(frames)
+    if names.shape != (k,):
+        raise EngineError(f"frames has shape {names.shape}, expected ({k},)")
+    if not (np.isfinite(margin) and margin >= 1.0):
+        raise EngineError(f"lift margin must be >= 1 (s below s_min has imaginary depths), got {margin}")
+
+    bad = np.argwhere(~np.isfinite(x).all(axis=2))
+    if bad.size:
+        r, j = bad[0]
+        raise EngineError(f"keyframe {names[r]}: joint {JOINT_NAMES[j]} is not marked")
+    bad = np.argwhere(~np.isin(flags, (-1, 1)))
+    if bad.size:
+        r, i = bad[0]
+        raise EngineError(f"keyframe {names[r]}: link {LINK_NAMES[i]} has no depth flag "
+                          f"(toward/away), got {flags[r, i]!r}")
+
+    s_min = scale_bounds(x, lengths)
+    degenerate = np.flatnonzero(~(s_min > 0) | ~np.isfinite(s_min))
+    if degenerate.size:
+        raise EngineError(f"keyframe {names[degenerate[0]]}: all joints coincide, no scale s exists")
+    s = margin * s_min
+
+    du = x[:, LINKS[:, 1]] - x[:, LINKS[:, 0]]                       # (K, L, 2) px
+    planar = np.sum(du ** 2, axis=-1) / s[:, None] ** 2               # (K, L)
+    # s >= s_min makes the radicand >= 0 up to rounding; clip only that rounding.
+    dz = flags * np.sqrt(np.clip(lengths ** 2 - planar, 0.0, None))
+
+    joints_3d = np.empty((k, J, 3))
+    joints_3d[..., :2] = x / s[:, None, None]
+    z = np.zeros((k, J))
+    for i, (p, c) in enumerate(LINKS):  # parents first: depth accumulates from the pelvis
+        z[:, c] = z[:, p] + dz[:, i]
+    joints_3d[..., 2] = z - z[:, [ROOT]]
+    return joints_3d, s

@@ -1,0 +1,557 @@
+"""Fitting the smooth estimate to every frame's 2D joints (paper section 6.2, Fig. 9; section 7).
+
+Objective.  ``E = sum_tj c_tj |s_t * X_tj[:2] - x_tj|^2``: scaled orthographic projection with
+a per-frame scale ``s_t`` (pixels per length unit); the image-plane translation is part of the
+root position (``pixel = s_t * (x, y)`` in the caller's centred pixels).  ``c_tj`` is the joint's
+confidence; confidence 0 (or NaN 2D) means missing.  Limb lengths never change: both solvers
+return poses rebuilt along the link tree from the pelvis with the given lengths.
+
+Two solvers:
+
+``"paper"``
+    Fig. 9 as stated.  Step 1 fits each frame's scale and translation (robust, no rotation:
+    the key poses are already in the camera frame).  Then gradient descent on ``E`` with
+    ``lambda = 0.2`` in coordinates normalised by the scale (so ``lambda`` is dimensionless:
+    each step moves a joint's projection 40% of the way to its 2D joint), after each step a
+    low-pass filter of every joint's trajectory and a reset of every limb to its length along
+    the tree from the pelvis, until the largest joint move is below ``tol``.  Missing and
+    outlying 2D joints are replaced by the projection of the smooth initial estimate, which
+    is what the paper falls back to.
+
+``"lsq"``
+    One :func:`scipy.optimize.least_squares` problem over every link's direction (two
+    tangent-plane coordinates about the initial direction, so lengths are exact and there is
+    no gauge freedom), the log-scale and translation of every frame, with residuals: the data
+    term, a second-difference smoothness term on the 3D joints, scale and translation, and a
+    weak prior towards the smooth initial estimate (which carries the key poses' depth
+    ordering and is what frames without 2D fall back to).  Huber loss; an analytic,
+    banded sparse Jacobian.  Solved in overlapping windows so cost grows linearly with N.
+
+Smoothness, from principles: human movement has little power above about 6 Hz (D. A. Winter,
+Biomechanics and Motor Control of Human Movement, 4th ed., 2009, section 3.4.4, cut-offs for
+kinematic data).  The paper solver's filter is a 2nd-order Butterworth at that cut-off; the
+lsq smoothness weight is that of the Whittaker smoother with the same half-power frequency,
+``lambda = 1 / (2 sin(pi fc / fs))**4``.
+
+Outliers (section 7): a 2D joint that jumps away from its own temporal median by more than
+``OUTLIER_Z`` robust standard deviations of that joint is treated as missing; after the lsq
+fit, joints whose reprojection residual is an outlier of the fit are removed too and the fit
+repeated.  Their frames then follow the smooth neighbours (interpolation).
+"""
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import least_squares
+from scipy.signal import butter, sosfiltfilt
+
+from . import EngineError
+from .interpolate import fit_similarity
+from .lift import check_lengths, forward_kinematics, link_directions
+from .progress import report
+from .skeleton import J, JOINT_NAMES, L, LINKS, PARENT, ROOT
+
+PAPER_STEP = 0.2
+"""The paper's lambda."""
+CUTOFF_HZ = 6.0
+"""Low-pass cut-off for joint trajectories (Winter 2009)."""
+DEFAULT_FPS = 25.0
+"""Assumed frame rate when none is given (PAL, the paper's footage)."""
+PRIOR_WEIGHT = 0.1
+"""lsq: weight of the pull towards the smooth estimate relative to a 2D joint's."""
+OUTLIER_Z = 5.0
+"""Robust z above which a 2D joint is an outlier: for Gaussian 2D noise the chance of a
+Rayleigh residual beyond 5 sigma is exp(-12.5) ~ 4e-6 per joint."""
+HUBER_Z = 3.0
+"""lsq: residuals beyond 3 noise standard deviations count linearly."""
+NOISE_FLOOR = 0.002
+"""Smallest 2D noise level assumed, as a fraction of the person's image height: real data is
+never cleaner than about a pixel, and a zero estimate would make every residual an outlier."""
+WINDOW = 240
+"""lsq: frames per solved window; overlap of WINDOW // 4 on each side is re-solved."""
+
+_ANCESTOR = np.zeros((J, L), bool)
+"""_ANCESTOR[j, k]: link k lies on the path from the pelvis to joint j."""
+for _k, (_p, _c) in enumerate(LINKS):
+    _ANCESTOR[_c] = _ANCESTOR[_p]
+    _ANCESTOR[_c, _k] = True
+
+
+def smoothness_weight(fps: float, cutoff: float = CUTOFF_HZ) -> float:
+    """Second-difference weight (square root of the Whittaker lambda) for a cut-off frequency.
+
+    Parameters
+    ----------
+    fps : float
+        Frame rate.
+    cutoff : float
+        Half-power frequency in Hz.
+
+    Returns
+    -------
+    float
+        ``1 / (2 sin(pi * min(cutoff, fps / 2) / fps))**2``.
+    """
+    f = min(cutoff, 0.5 * fps) / fps
+    return 1.0 / (2.0 * np.sin(np.pi * f)) ** 2
+
+
+def _check(joints_3d, joints_2d, confidence):
+    x3 = np.asarray(joints_3d, dtype=np.float64)
+    x2 = np.asarray(joints_2d, dtype=np.float64)
+    n = x3.shape[0]
+    if x3.ndim != 3 or x3.shape[1:] != (J, 3):
+        raise EngineError(f"initial estimate has shape {x3.shape}, expected (N, {J}, 3)")
+    if x2.shape != (n, J, 2):
+        raise EngineError(f"2D joints have shape {x2.shape}, expected ({n}, {J}, 2)")
+    conf = np.asarray(confidence, dtype=np.float64)
+    if conf.shape != (n, J):
+        raise EngineError(f"confidence has shape {conf.shape}, expected ({n}, {J})")
+    if not np.isfinite(x3).all():
+        f, j = np.argwhere(~np.isfinite(x3).all(-1))[0]
+        raise EngineError(f"initial estimate is not finite at frame {f}, joint {JOINT_NAMES[j]}")
+    conf = np.where(np.isfinite(x2).all(-1) & np.isfinite(conf), np.clip(conf, 0.0, None), 0.0)
+    return x3, np.where(conf[..., None] > 0, x2, 0.0), conf
+
+
+def person_height(lengths: np.ndarray) -> float:
+    """Head-to-ankle extent of the skeleton standing straight, in length units."""
+    chain = lambda j: sum(lengths[k] for k in np.flatnonzero(_ANCESTOR[j]))
+    head = chain(JOINT_NAMES.index("head"))
+    ankle = 0.5 * (chain(JOINT_NAMES.index("r_ankle")) + chain(JOINT_NAMES.index("l_ankle")))
+    return float(head + ankle)
+
+
+def noise_level(joints_2d, confidence, height_px: float) -> float:
+    """Robust estimate of the 2D joints' noise (pixels, per coordinate) from their own jitter.
+
+    White noise of standard deviation sigma gives second differences of standard deviation
+    ``sigma * sqrt(6)``; smooth motion adds little at video rates, and the median ignores
+    outliers.  Floored at :data:`NOISE_FLOOR` of the person's height.
+    """
+    x2 = np.where(confidence[..., None] > 0, joints_2d, np.nan)
+    d2 = x2[:-2] - 2 * x2[1:-1] + x2[2:]
+    d2 = d2[np.isfinite(d2)]
+    sigma = 1.4826 * np.median(np.abs(d2)) / np.sqrt(6.0) if d2.size else 0.0
+    return float(max(sigma, NOISE_FLOOR * height_px))
+
+
+def _temporal_median(x2, valid, half):
+    """(N, J, 2) median of each coordinate over a window of +-half frames, valid samples only."""
+    pad = np.where(valid[..., None], x2, np.nan)
+    pad = np.concatenate([np.full((half,) + pad.shape[1:], np.nan), pad,
+                          np.full((half,) + pad.shape[1:], np.nan)])
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # windows with no valid sample
+        return np.nanmedian(win, axis=-1)
+
+
+def detect_jumps(joints_2d, confidence, fps: float, sigma_px: float) -> np.ndarray:
+    """2D joints that jump away from their own trajectory (section 7's discontinuities).
+
+    Parameters
+    ----------
+    joints_2d : ndarray of shape (N, J, 2)
+    confidence : ndarray of shape (N, J)
+    fps : float
+    sigma_px : float
+        Noise level (pixels, per coordinate), e.g. from :func:`noise_level`.
+
+    Returns
+    -------
+    outlier : ndarray of shape (N, J), bool
+        Distance to the temporal median (window about 0.2 s, at least 5 frames) above
+        ``OUTLIER_Z`` robust standard deviations of that joint's distances (at least
+        ``sigma_px``).  A median window tolerates runs of up to ``half`` bad frames.
+    """
+    valid = confidence > 0
+    half = max(2, int(round(0.1 * fps)))
+    med = _temporal_median(joints_2d, valid, half)
+    r = np.linalg.norm(joints_2d - med, axis=-1)
+    r = np.where(valid & np.isfinite(r), r, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        # Median of a 2D Gaussian's radius is 1.1774 sigma (Rayleigh).
+        scale = np.nanmedian(r, axis=0) / 1.1774
+    scale = np.maximum(np.nan_to_num(scale), sigma_px)
+    return valid & (np.nan_to_num(r) > OUTLIER_Z * scale[None, :])
+
+
+def fit_placement(joints_3d, joints_2d, confidence):
+    """Step 1 of Fig. 9: each frame's scale and image translation for a pose.
+
+    Parameters
+    ----------
+    joints_3d : ndarray of shape (N, J, 3)
+    joints_2d : ndarray of shape (N, J, 2)
+    confidence : ndarray of shape (N, J)
+
+    Returns
+    -------
+    scale : ndarray of shape (N,)
+        Pixels per unit; frames with fewer than two 2D joints are interpolated from the others.
+    offset : ndarray of shape (N, 2)
+        Pixel position of the pelvis, ``pixel = scale * (X - X_pelvis)[:2] + offset``.
+    ok : ndarray of shape (N,), bool
+        Frames fitted from their own 2D joints.
+    """
+    rel = joints_3d[..., :2] - joints_3d[:, [ROOT], :2]
+    a, b, _, ok = fit_similarity(rel, joints_2d, confidence, rotation=False)
+    ok &= a.real > 0
+    t = np.arange(len(a))
+    if not ok.any():
+        raise EngineError("no frame has two or more 2D joints: nothing to fit the 3D motion to")
+    scale = np.interp(t, t[ok], a.real[ok])
+    offset = np.stack([np.interp(t, t[ok], b.real[ok]), np.interp(t, t[ok], b.imag[ok])], -1)
+    return scale, offset, ok
+
+
+def _lowpass(x, fps):
+    """Zero-phase 2nd-order Butterworth at CUTOFF_HZ along axis 0 (identity if too short)."""
+    n = x.shape[0]
+    if CUTOFF_HZ >= 0.5 * fps or n < 4:
+        return x
+    sos = butter(2, CUTOFF_HZ / (0.5 * fps), output="sos")
+    return sosfiltfilt(sos, x, axis=0, padlen=min(3 * 3, n - 1))
+
+
+def _reset_lengths(joints, lengths):
+    return forward_kinematics(joints[:, ROOT], link_directions(joints), lengths)
+
+
+def solve_paper(initial, joints_2d, confidence, lengths, fps=None, step=PAPER_STEP, tol=1e-5,
+                max_iter=2000, progress=None):
+    """The paper's Fig. 9 iteration (module docstring).
+
+    Parameters
+    ----------
+    initial : ndarray of shape (N, J, 3)
+        Smooth initial estimate (valid skeleton).
+    joints_2d : ndarray of shape (N, J, 2)
+        Centred pixels; ignored where ``confidence`` is 0.
+    confidence : ndarray of shape (N, J)
+    lengths : ndarray of shape (L,)
+    fps : float, optional
+    step : float
+        lambda.
+    tol : float
+        Stop when no joint moves more than ``tol * person height`` in an iteration.
+    max_iter : int
+    progress : callable, optional
+
+    Returns
+    -------
+    joints_3d : ndarray of shape (N, J, 3)
+        Pelvis at ``z = 0``; ``pixel = scale * (x, y)``.
+    scale : ndarray of shape (N,)
+    iterations : int
+    """
+    x3, x2, conf = _check(initial, joints_2d, confidence)
+    lengths = check_lengths(lengths)
+    fps = DEFAULT_FPS if fps is None else float(fps)
+    scale, offset, _ = fit_placement(x3, x2, conf)
+    scale, offset = _lowpass(scale, fps), _lowpass(offset, fps)
+    root_xy = offset / scale[:, None]
+    # Pose relative to the fitted placement, in length units; targets likewise.
+    pose = x3 - x3[:, [ROOT]]
+    pose[..., :2] += root_xy[:, None]
+    target = np.where(conf[..., None] > 0, x2 / scale[:, None, None], pose[..., :2])
+    height = person_height(lengths)
+    it = 0
+    for it in range(1, max_iter + 1):
+        prev = pose
+        grad = 2.0 * (pose[..., :2] - target)               # dE/dX in normalised coordinates
+        pose = pose.copy()
+        pose[..., :2] -= step * grad
+        pose = _reset_lengths(_lowpass(pose, fps), lengths)
+        move = np.abs(pose - prev).max()
+        if it % 20 == 0:
+            report(progress, it, max_iter, "refining (paper)")
+        if move < tol * height:
+            break
+    pose[..., 2] -= pose[:, [ROOT], 2]
+    return pose, scale, it
+
+
+# ---------------------------------------------------------------------------------------------
+# lsq solver
+
+def _tangent_basis(d):
+    """Two unit vectors orthogonal to each unit vector ``d`` (..., 3), and to each other."""
+    helper = np.where(np.abs(d[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    return e1, np.cross(d, e1)
+
+
+class _Problem:
+    """One window of the lsq problem; variables per frame: (a, b) per link, log-scale, (tx, ty)."""
+
+    NV = 2 * L + 3
+
+    def __init__(self, d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref):
+        self.n = n = d0.shape[0]
+        self.d0, self.pose0, self.s0, self.off0 = d0, pose0, s0, off0
+        self.e1, self.e2 = _tangent_basis(d0)
+        self.x2, self.sw = x2, np.sqrt(w)
+        self.lengths = lengths
+        self.ws, self.wp, self.sigma, self.s_ref = ws, wp, sigma, s_ref
+        self.h_px = person_height(lengths) * s_ref
+        self._build_structure()
+
+    def unpack(self, theta):
+        v = theta.reshape(self.n, self.NV)
+        ab = v[:, :2 * L].reshape(self.n, L, 2)
+        return ab, v[:, 2 * L], v[:, 2 * L + 1:]
+
+    def directions(self, ab):
+        v = self.d0 + ab[..., :1] * self.e1 + ab[..., 1:] * self.e2
+        norm = np.linalg.norm(v, axis=-1, keepdims=True)
+        return v / norm, norm
+
+    def pose(self, theta):
+        ab, ls, dt = self.unpack(theta)
+        d, _ = self.directions(ab)
+        return forward_kinematics(np.zeros((self.n, 3)), d, self.lengths), self.s0 * np.exp(ls), self.off0 + dt
+
+    def residuals(self, theta):
+        ab, ls, dt = self.unpack(theta)
+        d, _ = self.directions(ab)
+        P = forward_kinematics(np.zeros((self.n, 3)), d, self.lengths)
+        s = self.s0 * np.exp(ls)
+        off = self.off0 + dt
+        k = self.s_ref / self.sigma
+        data = self.sw[..., None] * (s[:, None, None] * P[..., :2] + off[:, None] - self.x2) / self.sigma
+        sp = self.ws * k * (P[:-2] - 2 * P[1:-1] + P[2:])
+        ss = self.ws * (self.h_px / self.sigma) * (ls[:-2] - 2 * ls[1:-1] + ls[2:])
+        so = self.ws / self.sigma * (dt[:-2] - 2 * dt[1:-1] + dt[2:] + self.off0[:-2] - 2 * self.off0[1:-1] + self.off0[2:])
+        pr = self.wp * k * (P - self.pose0)
+        return np.concatenate([data.ravel(), sp.ravel(), ss.ravel(), so.ravel(), pr.ravel()])
+
+    def _build_structure(self):
+        """Row/column index pattern of the Jacobian (fixed), in the order values are produced."""
+        n, NV = self.n, self.NV
+        jj, kk = np.nonzero(_ANCESTOR)                       # (pairs,) joint j depends on link k
+        self._pairs = (jj, kk)
+        rows, cols = [], []
+        r0 = 0
+        t = np.arange(n)
+        # data rows (t, j, c): link params (2 per link on the path), log-scale, offset c
+        row = r0 + (t[:, None, None] * J + jj[None, :, None]) * 2 + np.arange(2)[None, None, :]  # (n,P,2)
+        for q in range(2):                                   # a, b of link k
+            rows.append(row)
+            cols.append(np.broadcast_to((t[:, None] * NV + 2 * kk[None, :] + q)[..., None], row.shape))
+        rows.append((r0 + (t[:, None, None] * J + np.arange(J)[None, :, None]) * 2 + np.arange(2)).ravel())
+        cols.append(np.broadcast_to((t * NV + 2 * L)[:, None, None], (n, J, 2)).ravel())
+        rows.append((r0 + (t[:, None, None] * J + np.arange(J)[None, :, None]) * 2 + np.arange(2)).ravel())
+        cols.append(np.broadcast_to((t[:, None, None] * NV + 2 * L + 1 + np.arange(2)), (n, J, 2)).ravel())
+        r0 += n * J * 2
+        # smoothness of the pose rows (t, j, c) for t in 0..n-3, depending on frames t, t+1, t+2
+        m = max(n - 2, 0)
+        tm = np.arange(m)
+        prow = r0 + (tm[:, None, None] * J + jj[None, :, None]) * 3 + np.arange(3)    # (m,P,3)
+        for off in range(3):
+            for q in range(2):
+                rows.append(prow)
+                cols.append(np.broadcast_to(((tm + off)[:, None] * NV + 2 * kk[None, :] + q)[..., None], prow.shape))
+        r0 += m * J * 3
+        for off in range(3):                                 # log-scale smoothness
+            rows.append(r0 + tm)
+            cols.append((tm + off) * NV + 2 * L)
+        r0 += m
+        for off in range(3):                                 # offset smoothness
+            rows.append(r0 + tm[:, None] * 2 + np.arange(2))
+            cols.append((tm + off)[:, None] * NV + 2 * L + 1 + np.arange(2))
+        r0 += m * 2
+        prow2 = r0 + (t[:, None, None] * J + jj[None, :, None]) * 3 + np.arange(3)     # prior (n,P,3)
+        for q in range(2):
+            rows.append(prow2)
+            cols.append(np.broadcast_to((t[:, None] * NV + 2 * kk[None, :] + q)[..., None], prow2.shape))
+        r0 += n * J * 3
+        self.n_rows = r0
+        rows = np.concatenate([np.ravel(r) for r in rows])
+        cols = np.concatenate([np.ravel(c) for c in cols])
+        # The pattern never changes: sort it into CSR order once, then only values move.
+        self._order = np.lexsort((cols, rows))
+        self._indices = cols[self._order].astype(np.int32)
+        self._indptr = np.searchsorted(rows[self._order], np.arange(r0 + 1)).astype(np.int32)
+
+    def jacobian(self, theta):
+        n = self.n
+        ab, ls, dt = self.unpack(theta)
+        d, norm = self.directions(ab)
+        jj, kk = self._pairs
+        # dd/da = (I - d d^T) e1 / |v|, likewise for b: (n, L, 2 params, 3)
+        dd = []
+        for e in (self.e1, self.e2):
+            dd.append((e - d * np.sum(d * e, axis=-1, keepdims=True)) / norm)
+        dd = np.stack(dd, axis=2)                                     # (n, L, 2, 3)
+        dP = dd * self.lengths[None, :, None, None]                   # dP_j/d(a,b)_k for k on path
+        s = self.s0 * np.exp(ls)
+        P = forward_kinematics(np.zeros((n, 3)), d, self.lengths)
+        k = self.s_ref / self.sigma
+        vals = []
+        sw = self.sw[:, jj]                                           # (n, P)
+        for q in range(2):
+            vals.append(sw[..., None] * s[:, None, None] * dP[:, kk, q, :2] / self.sigma)
+        sjw = self.sw[..., None] / self.sigma
+        vals.append((sjw * s[:, None, None] * P[..., :2]).ravel())
+        vals.append(np.broadcast_to(sjw, (n, J, 2)).ravel())
+        m = max(n - 2, 0)
+        for off, c in zip(range(3), (1.0, -2.0, 1.0)):
+            for q in range(2):
+                vals.append(self.ws * k * c * dP[off:off + m][:, kk, q, :])
+        for c in (1.0, -2.0, 1.0):
+            vals.append(np.full(m, self.ws * (self.h_px / self.sigma) * c))
+        for c in (1.0, -2.0, 1.0):
+            vals.append(np.full((m, 2), self.ws / self.sigma * c))
+        for q in range(2):
+            vals.append(self.wp * k * dP[:, kk, q, :])
+        vals = np.concatenate([np.ravel(v) for v in vals])[self._order]
+        jac = sparse.csr_matrix((vals, self._indices, self._indptr), shape=(self.n_rows, n * self.NV))
+        jac.has_canonical_format = True
+        return jac
+
+
+def _solve_window(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref, max_nfev):
+    prob = _Problem(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref)
+    theta0 = np.zeros(prob.n * prob.NV)
+    sol = least_squares(prob.residuals, theta0, jac=prob.jacobian, method="trf", tr_solver="lsmr",
+                        loss="huber", f_scale=HUBER_Z, x_scale="jac", max_nfev=max_nfev,
+                        xtol=1e-6, ftol=1e-6, gtol=1e-8)
+    P, s, off = prob.pose(sol.x)
+    return P, s, off, sol.nfev
+
+
+def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PRIOR_WEIGHT,
+              sigma_px=None, window=WINDOW, max_nfev=30, start=None, progress=None):
+    """Least-squares fit of the skeleton to the 2D joints (module docstring).
+
+    Parameters
+    ----------
+    initial : ndarray of shape (N, J, 3)
+        Smooth initial estimate, also the prior.
+    joints_2d : ndarray of shape (N, J, 2)
+        Centred pixels; ignored where ``confidence`` is 0.
+    confidence : ndarray of shape (N, J)
+    lengths : ndarray of shape (L,)
+    fps : float, optional
+    prior_weight : float
+    sigma_px : float, optional
+        2D noise level; default :func:`noise_level`.
+    window : int
+        Frames per least-squares problem; windows overlap by a quarter on each side and only
+        their centres are kept, so the seams see both neighbours.
+    max_nfev : int
+        Iteration cap per window.
+    start : ndarray of shape (N, J, 3), optional
+        Where to start the search (default ``initial``); the prior stays ``initial``.
+    progress : callable, optional
+
+    Returns
+    -------
+    joints_3d : ndarray of shape (N, J, 3)
+        Pelvis ``z = 0``, ``pixel = scale * (x, y)``.
+    scale : ndarray of shape (N,)
+    info : dict
+        ``sigma_px``, ``nfev``.
+    """
+    x3, x2, conf = _check(initial, joints_2d, confidence)
+    lengths = check_lengths(lengths)
+    fps = DEFAULT_FPS if fps is None else float(fps)
+    n = x3.shape[0]
+    x0 = x3 if start is None else _check(start, x2, conf)[0]
+    s0, off0, _ = fit_placement(x0, x2, conf)
+    s0 = np.maximum(_lowpass(s0, fps), 1e-9 * np.median(s0))
+    off0 = _lowpass(off0, fps)
+    pose0 = x3 - x3[:, [ROOT]]
+    d0 = link_directions(x0)
+    s_ref = float(np.median(s0))
+    height_px = person_height(lengths) * s_ref
+    sigma = noise_level(x2, conf, height_px) if sigma_px is None else float(sigma_px)
+    ws = smoothness_weight(fps)
+
+    core = max(8, int(window))
+    pad = core // 4
+    P = np.empty((n, J, 3))
+    scale = np.empty(n)
+    off = np.empty((n, 2))
+    nfev = 0
+    starts = list(range(0, n, core))
+    for i, a in enumerate(starts):
+        b = min(a + core, n)
+        lo, hi = max(0, a - pad), min(n, b + pad)
+        # Seam continuity: the left padding starts from what the previous window solved.
+        d_init = d0[lo:hi].copy()
+        if a > 0:
+            d_init[:a - lo] = link_directions(P[lo:a])
+        Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
+                                        conf[lo:hi], lengths, ws, prior_weight, sigma, s_ref, max_nfev)
+        P[a:b], scale[a:b], off[a:b] = Pw[a - lo:b - lo], sw_[a - lo:b - lo], ow[a - lo:b - lo]
+        nfev += nf
+        report(progress, i + 1, len(starts), "refining (lsq)")
+    joints = P.copy()
+    joints[..., :2] += (off / scale[:, None])[:, None, :]
+    return joints, scale, {"sigma_px": sigma, "nfev": nfev}
+
+
+def reprojection_outliers(joints_3d, scale, joints_2d, confidence, sigma_px) -> np.ndarray:
+    """(N, J) bool: 2D joints the fitted skeleton cannot reach, beyond OUTLIER_Z noise levels.
+
+    The scale of the residuals is the larger of ``sigma_px`` and their own robust spread
+    (median Rayleigh radius), so a fit that is systematically loose does not flag everything.
+    """
+    r = np.linalg.norm(scale[:, None, None] * joints_3d[..., :2] - joints_2d, axis=-1)
+    valid = confidence > 0
+    spread = np.median(r[valid]) / 1.1774 if valid.any() else 0.0
+    return valid & (r > OUTLIER_Z * max(sigma_px, spread))
+
+
+def refine(initial, joints_2d, confidence, lengths, solver="lsq", fps=None, progress=None):
+    """Fit the smooth estimate to the 2D joints with outlier rejection (sections 6.2 and 7).
+
+    Parameters
+    ----------
+    initial : ndarray of shape (N, J, 3)
+    joints_2d : ndarray of shape (N, J, 2)
+        Centred pixels.
+    confidence : ndarray of shape (N, J)
+    lengths : ndarray of shape (L,)
+    solver : {"lsq", "paper"}
+    fps : float, optional
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        ``joints_3d (N, J, 3)``, ``scale (N,)``, ``outlier (N, J) bool`` (2D joints treated as
+        missing), ``sigma_px``, ``seconds``, ``iterations``.
+    """
+    if solver not in ("lsq", "paper"):
+        raise EngineError(f"unknown solver {solver!r}; choose 'lsq' or 'paper'")
+    t0 = time.perf_counter()
+    x3, x2, conf = _check(initial, joints_2d, confidence)
+    lengths = check_lengths(lengths)
+    fps = DEFAULT_FPS if fps is None else float(fps)
+    s0, _, _ = fit_placement(x3, x2, conf)
+    sigma = noise_level(x2, conf, person_height(lengths) * float(np.median(s0)))
+    outlier = detect_jumps(x2, conf, fps, sigma)
+    use = np.where(outlier, 0.0, conf)
+    if solver == "paper":
+        joints, scale, iters = solve_paper(x3, x2, use, lengths, fps=fps, progress=progress)
+    else:
+        joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma, progress=progress)
+        iters = info["nfev"]
+        more = reprojection_outliers(joints, scale, x2, use, sigma)
+        if more.any():
+            outlier |= more
+            use = np.where(outlier, 0.0, conf)
+            joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma,
+                                            start=joints, progress=progress)
+            iters += info["nfev"]
+    return {"joints_3d": joints, "scale": scale, "outlier": outlier, "sigma_px": sigma,
+            "seconds": time.perf_counter() - t0, "iterations": iters}

@@ -1,0 +1,147 @@
+"""report.html: pictures drawn right, and the page loads its images in a real headless browser."""
+import re
+import shutil
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from keypose.addon import report
+from keypose.engine import EngineError
+from keypose.engine.skeleton import J
+
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync")
+
+
+def _chromium():
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    # Not a skip: CI installs it (`make browser`), and a report never opened in a browser is untested.
+    assert exe, "chromium is not installed: run `make browser` (apt-get install -y chromium)"
+    return exe
+
+
+def _browser(tmp_path, page, *args):
+    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", *args, page.as_uri()]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+def _body_attrs(dom: str) -> dict:
+    body = re.search(r"<body([^>]*)>", dom)
+    assert body, dom[:500]
+    return dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1)))
+
+
+def _periodic_run(n=240, period=60):
+    """A motion repeating every ``period`` frames: D small when frames are a period apart."""
+    phase = 2 * np.pi * np.arange(n) / period
+    D = (1 - np.cos(phase[:, None] - phase[None])).astype(np.float32)
+    frames = np.array([0, 15, 30, 45])
+    assign = (np.arange(n) % period) // 15
+    well = np.ones(n, bool)
+    well[::7] = False
+    conf = np.clip(0.5 + 0.5 * np.cos(phase)[:, None] * np.ones((1, J)), 0, 1)
+    err = 30 + 10 * np.sin(phase)
+    return D, frames, assign, well, conf, err
+
+
+def test_report_loads_every_image_in_headless_chromium(tmp_path):
+    D, frames, assign, well, conf, err = _periodic_run()
+    rng = np.random.default_rng(0)
+    thumbs = [np.full((90, 60, 3), 40 * i, np.uint8) for i in range(4)]
+    verify = report.contact_sheet([rng.integers(0, 255, (72, 128, 3), dtype=np.uint8) for _ in range(6)],
+                                  [f"frame {i}" for i in range(6)], cols=3)
+    page = report.build_report(tmp_path / "report.html", title="test run", headline={"frames": 240},
+                               matrices={"upper D": D, "lower D": D}, keyframes={"upper": (frames, assign, well)},
+                               keyframe_sheet=report.contact_sheet(thumbs, ["a", "b", "c", "d"]),
+                               per_frame_error={"refined": err, "interpolation": err + 20},
+                               annotated_frames=frames, confidence=conf, verify_sheet=verify)
+    html = page.read_text()
+    # Self-contained: every picture is a data URI, nothing is fetched.
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert len(srcs) == 8 and all(s.startswith("data:image/png;base64,") for s in srcs)
+
+    dom = _browser(tmp_path, page, "--virtual-time-budget=10000", "--dump-dom")
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    attrs = _body_attrs(dom.stdout)
+    assert attrs.get("images") == "loaded", attrs
+    assert attrs.get("images-total") == "8" and attrs.get("images-ok") == "8", attrs
+
+    shot = tmp_path / "shot.png"
+    res = _browser(tmp_path, page, f"--screenshot={shot}", "--window-size=1100,1400")
+    assert res.returncode == 0 and shot.exists(), res.stderr[-2000:]
+    image = cv2.imread(str(shot))
+    assert image.shape[:2] == (1400, 1100)
+    # The distance matrices are drawn in the inferno colormap: a screenshot of a page whose
+    # images failed would be white and grey only.
+    saturation = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)[..., 1]
+    assert (saturation > 100).mean() > 0.05
+
+
+def test_browser_check_catches_a_broken_image(tmp_path):
+    page = tmp_path / "broken.html"
+    good = np.zeros((10, 10, 3), np.uint8)
+    page.write_text(report.render_html(title="t", headline={}, sections=[
+        ("s", "", [(good, "fine"), ("data:image/png;base64,AAAAnotapng", "corrupt")])]))
+    dom = _browser(tmp_path, page, "--virtual-time-budget=10000", "--dump-dom")
+    attrs = _body_attrs(dom.stdout)
+    assert attrs.get("images") == "broken" and attrs.get("images-ok") == "1", attrs
+
+
+def test_matrix_image_is_dark_where_frames_match():
+    D, *_ = _periodic_run(n=120, period=60)
+    img = report.matrix_image(D, max_size=120)[22:]          # below the title strip
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float)
+    assert grey[30, 30] < 40 and grey[30, 90] < 40           # same frame, one period apart
+    assert grey[0, 30] > 150                                 # half a period apart: least alike
+
+
+def test_line_plot_draws_each_series_at_its_value():
+    n = 100
+    img = report.line_plot([("low", np.full(n, 10.0)), ("high", np.full(n, 90.0))], title="t",
+                           ylim=(0, 100), size=(400, 200))
+    top, ph = 30, 200 - 30 - 34
+    for value, colour in ((10.0, report.PALETTE[0]), (90.0, report.PALETTE[1])):
+        row = int(round(top + (1 - value / 100) * ph))
+        band = img[row - 1:row + 2, 100:300].reshape(-1, 3).astype(int)
+        assert (np.abs(band - np.array(colour)).sum(axis=1) < 60).mean() > 0.3, value
+
+
+def test_line_plot_leaves_a_gap_at_nan():
+    y = np.full(100, 50.0)
+    y[40:60] = np.nan
+    img = report.line_plot([("y", y)], title="", ylim=(0, 100), size=(400, 200))
+    row = int(round(30 + 0.5 * (200 - 64)))
+    colour = np.array(report.PALETTE[0])
+    hit = (np.abs(img[row - 1:row + 2].astype(int) - colour).sum(axis=2) < 60).any(axis=0)
+    x = lambda f: int(64 + f / 99 * (400 - 64 - 14))
+    assert hit[x(20)] and hit[x(80)] and not hit[x(45):x(55)].any()
+
+
+def test_occurrence_graph_puts_frames_at_their_keyframe_row():
+    frames = np.array([3, 50])
+    assign = np.r_[np.zeros(50, int), np.ones(50, int)]
+    img = report.occurrence_image(frames, assign, None, size=(400, 200))
+    colour = np.array(report.PALETTE[0])
+    mask = np.abs(img.astype(int) - colour).sum(axis=2) < 60
+    top, ph = 30, 200 - 64
+    row_of = lambda k: int(round(top + (1 - (k + 0.5) / 2) * ph))
+    x_first, x_second = int(64 + 20 / 99 * 322), int(64 + 80 / 99 * 322)
+    assert mask[row_of(0) - 2:row_of(0) + 3, x_first - 3:x_first + 3].any()
+    assert mask[row_of(1) - 2:row_of(1) + 3, x_second - 3:x_second + 3].any()
+    assert not mask[row_of(1) - 2:row_of(1) + 3, x_first - 3:x_first + 3].any()
+
+
+def test_contact_sheet_tiles_in_rows():
+    sheet = report.contact_sheet([np.full((50, 100, 3), 255, np.uint8)] * 5, cols=2, cell_height=50)
+    assert sheet.shape == (3 * (50 + 18), 2 * 100, 3)
+
+
+def test_bad_pictures_raise_engine_error():
+    with pytest.raises(EngineError, match="distance matrix"):
+        report.matrix_image(np.zeros((3, 4)))
+    with pytest.raises(EngineError, match="confidence"):
+        report.confidence_image(np.zeros((10, 3)))
+    with pytest.raises(EngineError, match="at least one image"):
+        report.contact_sheet([])

@@ -1,0 +1,153 @@
+"""Keyframe selection (paper section 4.3) on hand-made distance matrices with known answers."""
+import numpy as np
+import pytest
+
+from keypose.engine import EngineError
+from keypose.engine.keyframes import choose_beta, from_arrays, scaled_T, select_keyframes
+
+
+def block_matrix(labels):
+    """D = 0 between frames of the same pose label, 1 otherwise."""
+    labels = np.asarray(labels)
+    return (labels[:, None] != labels[None, :]).astype(np.float32)
+
+
+def naive_cost(W):
+    """Equation (2) written out frame by frame, virtual well-represented frames at -1 and N."""
+    n = len(W)
+    total = 0
+    for i in range(n):
+        before = [f for f in range(n) if W[f] and f < i] or [-1]
+        after = [f for f in range(n) if W[f] and f > i] or [n]
+        total += (i - max(before)) + (min(after) - i)
+    return total
+
+
+def naive_interp(W, T):
+    n = len(W)
+    out = np.zeros(n, bool)
+    for i in range(n):
+        if W[i]:
+            continue
+        before = [f for f in range(i) if W[f]]
+        after = [f for f in range(i + 1, n) if W[f]]
+        out[i] = bool(before and after and min(after) - max(before) < T)
+    return out
+
+
+def test_block_structure_picks_most_frequent_poses_first():
+    # Poses A (30 frames), B (20), C (10) in repeated blocks.
+    labels = ["A"] * 10 + ["B"] * 10 + ["A"] * 10 + ["C"] * 10 + ["B"] * 10 + ["A"] * 10
+    D = block_matrix(labels)
+    ks = select_keyframes(D, alpha=0.95, T=3, beta=0.5)
+    # A first (covers half), then B, then C; each the first frame of its pose (ties -> lowest).
+    assert list(ks.order) == [0, 10, 30]
+    assert list(ks.frames) == [0, 10, 30]
+    expected_assign = np.array([{"A": 0, "B": 1, "C": 2}[c] for c in labels])
+    np.testing.assert_array_equal(ks.assign, expected_assign)
+    assert ks.well.all() and not ks.interp.any()
+    assert ks.cost == naive_cost(ks.well)
+
+
+def test_alpha_stops_early_and_interpolation_counts():
+    # Pose A everywhere except two short excursions: 3 frames (< T) and 12 frames (>= T).
+    labels = np.array(["A"] * 100, dtype=object)
+    labels[20:23] = "B"
+    labels[60:72] = "C"
+    D = block_matrix(labels)
+    ks = select_keyframes(D, alpha=0.85, T=10, beta=0.5)
+    # One keyframe: A covers 85 frames, and the 3-frame excursion is interpolatable: 88 >= 85.
+    assert list(ks.frames) == [0]
+    assert ks.interp.sum() == 3 and ks.interp[20:23].all()
+    assert not ks.well[60:72].any() and not ks.interp[60:72].any()
+    ks2 = select_keyframes(D, alpha=0.95, T=10, beta=0.5)
+    assert list(ks2.frames) == [0, 60]
+
+
+def test_greedy_matches_brute_force_on_random_matrix():
+    rng = np.random.default_rng(3)  # any seed: the brute force is the truth
+    n, T, beta = 40, 4, 0.25
+    # Poses on a random 1-D walk: nearby frames similar, with revisits.
+    pose = np.cumsum(rng.normal(0, 0.15, n))
+    D = np.abs(pose[:, None] - pose[None, :]).astype(np.float32)
+    ks = select_keyframes(D, alpha=0.9, T=T, beta=beta)
+    W = np.zeros(n, bool)
+    chosen = []
+    while (W | naive_interp(W, T)).sum() < np.ceil(0.9 * n):
+        costs = {}
+        for k in range(n):
+            if k in chosen:
+                continue
+            Wk = W | (D[k] < beta)
+            Wk[k] = True
+            costs[k] = naive_cost(Wk)
+        k = min(costs, key=lambda c: (costs[c], c))
+        chosen.append(k)
+        W |= D[k] < beta
+        W[k] = True
+    assert list(ks.order) == chosen
+    np.testing.assert_array_equal(ks.well, W)
+    np.testing.assert_array_equal(ks.interp, naive_interp(W, T))
+    assert ks.cost == naive_cost(W)
+    # Every frame of W is within beta of its assigned keyframe (the closest one).
+    d_assigned = D[ks.frames[ks.assign], np.arange(n)]
+    assert (d_assigned[ks.well] < beta).all()
+    np.testing.assert_allclose(d_assigned, D[ks.frames].min(axis=0))
+
+
+def test_beta_rule_on_constant_speed_motion():
+    # Pose moves 0.3 per frame: C(i, i+h) = 0.3 h with h = T // 2.
+    i = np.arange(50, dtype=float)
+    C = np.abs(0.3 * (i[:, None] - i[None, :]))
+    assert choose_beta(C, fps=25) == pytest.approx(0.3 * 5)
+    assert choose_beta(C, fps=50) == pytest.approx(0.3 * 10)
+    assert choose_beta(C, T=4) == pytest.approx(0.3 * 2)
+    ks = select_keyframes(C, fps=25)
+    assert ks.beta == pytest.approx(1.5) and ks.T == 10
+
+
+def test_T_scales_with_fps():
+    assert scaled_T() == 10
+    assert scaled_T(fps=50) == 20
+    assert scaled_T(fps=30) == 12
+    assert scaled_T(fps=30, T=7) == 7
+
+
+def test_roundtrip_arrays():
+    D = block_matrix(list("AABBAACC"))
+    ks = select_keyframes(D, beta=0.5, T=2)
+    back = from_arrays(ks.to_arrays("upper_"), "upper_")
+    for name in ("frames", "assign", "well", "interp", "order"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ks, name))
+    assert (back.beta, back.cost, back.T, back.alpha) == (ks.beta, ks.cost, ks.T, ks.alpha)
+
+
+def test_single_frame_and_bad_input():
+    ks = select_keyframes(np.zeros((1, 1)))
+    assert list(ks.frames) == [0] and ks.well.all()
+    with pytest.raises(EngineError, match="square"):
+        select_keyframes(np.zeros((3, 4)))
+    D = np.zeros((3, 3))
+    D[1, 2] = np.nan
+    with pytest.raises(EngineError, match=r"\(1, 2\)"):
+        select_keyframes(D)
+    with pytest.raises(EngineError, match="alpha"):
+        select_keyframes(np.zeros((3, 3)), alpha=0)
+    with pytest.raises(EngineError, match="beta"):
+        select_keyframes(np.zeros((3, 3)), beta=-1)
+
+
+def test_unmeasured_frames_never_keyframes():
+    labels = np.array(["A"] * 30 + ["B"] * 10 + ["A"] * 20, dtype=object)
+    D = block_matrix(labels)
+    valid = np.ones(60, bool)
+    valid[30:40] = False  # pose B frames lost: they look alike, but were never measured
+    ks = select_keyframes(D, alpha=0.95, T=5, beta=0.5, valid=valid)
+    assert list(ks.frames) == [0]
+    assert not ks.well[30:40].any()
+    # alpha*N = 57 cannot be reached; the selection stops with every valid frame covered.
+    assert ks.covered.sum() == 50
+    # Lost frames take the keyframe of the nearest measured frame.
+    assert (ks.assign == 0).all()
+    with pytest.raises(EngineError, match="no frame"):
+        select_keyframes(D, valid=np.zeros(60, bool))
