@@ -106,7 +106,10 @@ def build_armature(context, lengths: np.ndarray, *, name: str = ARMATURE_NAME, m
             b.tail = Vector(rest[c].tolist())
             b.align_roll(Vector(frames[k][:, 2].tolist()))
             b.parent = eb[LINK_NAMES[parents[k]]] if parents[k] >= 0 else root
-            b.use_connect = parents[k] >= 0
+            b.use_connect = bool(parents[k] >= 0)
+            # A bone stretched to follow a result's varying length must not stretch its
+            # children; their heads still follow its (stretched) tail.
+            b.inherit_scale = 'NONE'
     finally:
         bpy.ops.object.mode_set(mode='OBJECT')
     for pb in obj.pose.bones:
@@ -188,11 +191,14 @@ def result_link_quats(result: dict) -> np.ndarray:
     return link_quaternions(result["joints_3d"])
 
 
-def _key_pose(curves, frames, local_q, root_loc, interpolation="LINEAR") -> None:
+def _key_pose(curves, frames, local_q, root_loc, stretch=None, interpolation="LINEAR") -> None:
     for k, bone in enumerate(LINK_NAMES):
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].rotation_quaternion'
         for i in range(4):
             anim_compat.key_curve(curves, path, i, bone, frames, local_q[:, k, i], interpolation)
+        if stretch is not None and k in stretch:
+            path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].scale'
+            anim_compat.key_curve(curves, path, 1, bone, frames, stretch[k], interpolation)
     path = f'pose.bones["{ROOT_BONE}"].location'
     for i in range(3):
         anim_compat.key_curve(curves, path, i, ROOT_BONE, frames, root_loc[:, i], interpolation)
@@ -240,6 +246,7 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
         raise EngineError("result has no frames to key")
     local_q = posemath.local_bone_quats(result_link_quats(result))
     root_loc = _root_locations(x3)
+    stretch = _stretch(armature, x3)
     frames = frame_start + np.arange(n, dtype=np.float64)
     ad = armature.animation_data or armature.animation_data_create()
     for track in list(ad.nla_tracks):
@@ -249,13 +256,14 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
     if mode == "DENSE":
         action = anim_compat.new_action(DENSE_ACTION)
         anim_compat.assign(armature, action)
-        _key_pose(anim_compat.fcurves_for(action, armature), frames, local_q, root_loc)
-        keys = n * (4 * L + 3)
+        _key_pose(anim_compat.fcurves_for(action, armature), frames, local_q, root_loc, stretch)
+        keys = n * (4 * L + 3 + len(stretch))
     elif mode == "SPARSE":
         control = _control_rows(result, n)
         base_q = posemath.hemisphere_continuous(local_q[control])
         sparse = anim_compat.new_action(SPARSE_ACTION)
-        _key_pose(anim_compat.fcurves_for(sparse, armature), frames[control], base_q, root_loc[control])
+        _key_pose(anim_compat.fcurves_for(sparse, armature), frames[control], base_q, root_loc[control],
+                  {k: v[control] for k, v in stretch.items()})
         # What Blender evaluates from LINEAR per-component keys: lerp, then normalise.
         lerp_q = np.stack([[np.interp(frames, frames[control], base_q[:, k, i]) for i in range(4)]
                            for k in range(L)]).transpose(2, 0, 1)
@@ -263,8 +271,11 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
         lerp_loc = np.stack([np.interp(frames, frames[control], root_loc[control, i]) for i in range(3)], 1)
         delta = _quat_mul(_quat_conj(lerp_q), local_q)
         refine = anim_compat.new_action(REFINE_ACTION)
+        # COMBINE multiplies scales: the layer holds the ratio to the interpolated base.
+        lerp_stretch = {k: np.interp(frames, frames[control], v[control]) for k, v in stretch.items()}
         _key_pose(anim_compat.fcurves_for(refine, armature), frames,
-                  posemath.hemisphere_continuous(delta), root_loc - lerp_loc)
+                  posemath.hemisphere_continuous(delta), root_loc - lerp_loc,
+                  {k: stretch[k] / lerp_stretch[k] for k in stretch})
         anim_compat.assign(armature, None)
         for act, blend in ((sparse, 'REPLACE'), (refine, 'COMBINE')):
             track = ad.nla_tracks.new()
@@ -273,7 +284,7 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
             anim_compat.strip_action(strip, act, armature)
             strip.blend_type = blend
             strip.extrapolation = 'HOLD' if blend == 'REPLACE' else 'NOTHING'
-        keys = len(control) * (4 * L + 3) + n * (4 * L + 3)
+        keys = (len(control) + n) * (4 * L + 3 + len(stretch))
     else:
         raise EngineError(f"unknown keying mode {mode!r}; use 'DENSE' or 'SPARSE'")
     low = mark_confidence(armature, result, frames)
@@ -281,6 +292,18 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
     scene.frame_start, scene.frame_end = int(frames[0]), int(frames[-1])
     report({'INFO'}, f"keyed {armature.name}: {n} frames, {keys} keys ({mode.lower()})")
     return {"frames": (int(frames[0]), int(frames[-1])), "keys": keys, "low_confidence": low}
+
+
+def _stretch(armature, joints_3d: np.ndarray) -> dict:
+    """``{link: (N,) y scale}`` for bones whose length in the result differs from the rest.
+
+    Results of the 3D stage have fixed limb lengths and need none; other sources (e.g. a
+    scene's truth mapped from a finer skeleton) are reproduced exactly by stretching.
+    """
+    d = np.linalg.norm(joints_3d[:, LINKS[:, 1]] - joints_3d[:, LINKS[:, 0]], axis=2)
+    rest = np.array([armature.data.bones[name].length for name in LINK_NAMES])
+    ratio = d / rest
+    return {k: ratio[:, k] for k in range(L) if np.max(np.abs(ratio[:, k] - 1.0)) > 1e-6}
 
 
 def _control_rows(result: dict, n: int) -> np.ndarray:

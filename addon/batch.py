@@ -27,6 +27,8 @@ import sys
 import traceback
 from pathlib import Path
 
+import numpy as np
+
 PACKAGE = "keypose"
 
 
@@ -89,81 +91,175 @@ def settings_from_args(args):
         render=not args.no_render)
 
 
-def blender_steps(result_path, settings, source, truth, ref_camera, outcome) -> dict:
-    """Key the armature, save ``scene.blend``, export ``motion.bvh``, render ``verify/``.
+VERIFY_TILES = 24
+"""Verification renders per run by default: a contact sheet a person can take in at once."""
 
-    Everything here is the add-on's own code (:mod:`addon.armature` and the verification /
-    export modules); this only sequences it for a headless run.  Seconds go into
-    ``outcome.timings`` ("keying", "blend", "bvh", "verify").  A part whose add-on module
-    is missing is reported on stderr and in the report, never faked.
+
+def blender_steps(result_path, settings, source, truth, ref_camera, outcome) -> dict:
+    """Key the armature, render ``verify/``, export ``motion.bvh``, save ``scene.blend``.
+
+    Everything is the add-on's own code (:func:`addon.operators.key_result`,
+    :mod:`addon.verify`, :mod:`addon.exports`), set up as the panel would be: the video and
+    the reference video as movie clips, the main and reference cameras from their
+    parameters (the armature follows the main camera).  Seconds go into
+    ``outcome.timings`` ("keying", "verify", "bvh", "blend").
     """
     if not settings.render:
         return {}
+    import bpy
+    from .. import register
+    from ..engine import results
+
+    result = results.load(result_path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    registered_here = not hasattr(bpy.types.Scene, "keypose")
+    if registered_here:
+        register()
+    try:
+        return _blender_outputs(result, settings, source, truth, ref_camera, outcome)
+    finally:
+        if registered_here:  # leave the process as found (the bench calls this in-process)
+            from .. import unregister
+            unregister()
+
+
+def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> dict:
+    import math
     import time
     import bpy
-    from ..engine import results
-    from . import armature
+    from . import exports, operators, tracks, verify
 
-    paths = {}
-    t = outcome.timings
-    result = results.load(result_path)
+    paths, t = {}, outcome.timings
     n = int(result["joints_3d"].shape[0])
-    t0 = time.monotonic()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    scene.frame_start, scene.frame_end = 1, n
+    context = bpy.context
+    scene = context.scene
+    s = scene.keypose
     scene.render.fps = max(1, int(round(source.fps)))
-    if "limb_lengths" in result:
-        lengths = result["limb_lengths"]
-    else:
-        from .posemath import result_lengths
-        lengths = result_lengths(result["joints_3d"])[0]
-    arm = armature.build_armature(bpy.context, lengths)
-    armature.key_armature(bpy.context, arm, result, frame_start=1)
+
+    t0 = time.monotonic()
+    clip_file = _clip_file(settings.video, source, settings.out / "cache" / "clip_main")
+    if clip_file is not None:
+        s.clip = bpy.data.movieclips.load(str(clip_file))
+    scene.frame_start = s.clip.frame_start if s.clip is not None else 1
+    scene.frame_end = scene.frame_start + n - 1
+    if settings.reference_video is not None:
+        from ..engine.frames import open_frames
+        with open_frames(settings.reference_video, frames=settings.frames) as ref_src:
+            ref_file = _clip_file(settings.reference_video, ref_src, settings.out / "cache" / "clip_ref")
+        if ref_file is not None:
+            s.ref_clip = bpy.data.movieclips.load(str(ref_file))
+    start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else scene.frame_start
+    if ref_camera is not None and "blend" in ref_camera:
+        s.ref_camera, s.main_camera = _cameras_from_blend(ref_camera["blend"])
+    elif ref_camera is not None:
+        K, R, T = ref_camera["ref"]
+        w, h = ref_camera["size"]
+        s.ref_camera = verify.camera_from_krt(context, "Keypose Reference Camera", K, R, T, w, h, frame_start=start)
+        if ref_camera["main"] is not None:
+            Km, Rm, Tm = ref_camera["main"]
+        else:  # the world is the main camera's frame
+            Km, Rm, Tm = K[:1], np.eye(3)[None], np.zeros((1, 3))
+        # The main camera only carries the armature (its pose); its lens is not rendered
+        # through, so a zooming main camera keeps its first focal length.
+        s.main_camera = verify.camera_from_krt(context, "Keypose Main Camera", Km[0], Rm, Tm, *source.size,
+                                               frame_start=start)
+    # Stand the armature where the main camera sees the person, so that the reference
+    # camera looks at it: with a truth, aligned as the reference-view error is (global
+    # scale, true pelvis); else at the weak-perspective depth f / scale of the main camera.
+    # scene.blend keeps this placement; result.npz keeps the engine's own numbers.
+    from .pipeline import place_at_truth, place_in_camera
+    keyed = result
+    if truth is not None and ref_camera is not None and ref_camera.get("main") is not None:
+        keyed = dict(result, joints_3d=place_at_truth(result, truth))
+    elif ref_camera is not None and ref_camera.get("main") is not None and "scale" in result:
+        keyed = dict(result, joints_3d=place_in_camera(result, ref_camera["main"][0]))
+    arm = operators.key_result(context, keyed, mode="DENSE", report=_report)
     t["keying"] = time.monotonic() - t0
 
+    if s.ref_camera is not None:
+        t0 = time.monotonic()
+        every = settings.verify_every or max(1, math.ceil(n / VERIFY_TILES))
+        gen = verify.render_verification(context, every=every, out_dir=settings.out, result=keyed)
+        written = []
+        try:
+            while True:
+                next(gen)
+        except StopIteration as stop:
+            written = list(stop.value or [])
+        sheet = settings.out / "verify" / "contact_sheet.png"
+        paths["verify"] = settings.out / "verify"
+        if sheet.exists():
+            paths["verify_sheet"] = sheet
+        t["verify"] = time.monotonic() - t0
+        outcome.headline["verify_frames"] = max(0, len(written) - 1)
+    else:
+        print("note: no --reference-camera: verify/ not rendered", file=sys.stderr)
+        outcome.headline.setdefault("not_written", []).append("verify/ (no --reference-camera)")
+
     t0 = time.monotonic()
-    blend = settings.out / "scene.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend.resolve()), check_existing=False, compress=True)
-    for stale in (settings.out / "scene.blend1",):
-        stale.unlink(missing_ok=True)
+    paths["bvh"] = exports.export_bvh(context, (settings.out / "motion.bvh").resolve())
+    t["bvh"] = time.monotonic() - t0
+    t0 = time.monotonic()
+    blend = (settings.out / "scene.blend").resolve()
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False, compress=True)
+    (settings.out / "scene.blend1").unlink(missing_ok=True)
     paths["blend"] = blend
     t["blend"] = time.monotonic() - t0
-
-    missing = []
-    export = _optional_module("export")
-    if export is not None and hasattr(export, "export_bvh"):
-        t0 = time.monotonic()
-        paths["bvh"] = export.export_bvh(bpy.context, arm, settings.out / "motion.bvh")
-        t["bvh"] = time.monotonic() - t0
-    else:
-        missing.append("motion.bvh (addon.export.export_bvh does not exist yet)")
-    verify = _optional_module("verify")
-    if verify is not None and hasattr(verify, "render_verification") and ref_camera is not None:
-        t0 = time.monotonic()
-        written = verify.render_verification(bpy.context, arm, result, settings.out / "verify", source=source,
-                                             reference_camera=ref_camera, reference_video=settings.reference_video,
-                                             every=settings.verify_every)
-        paths.update({"verify": settings.out / "verify", "verify_sheet": written.get("sheet")})
-        t["verify"] = time.monotonic() - t0
-    elif ref_camera is None:
-        missing.append("verify/ (no --reference-camera given)")
-    else:
-        missing.append("verify/ (addon.verify.render_verification does not exist yet)")
-    for m in missing:
-        print(f"note: not written: {m}", file=sys.stderr)
-    outcome.headline.setdefault("not_written", []).extend(missing)
+    del arm
     return paths
 
 
-def _optional_module(name: str):
-    """``keypose.addon.<name>`` if the add-on has it, else None."""
-    try:
-        return importlib.import_module(f"{__package__}.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.endswith(f".{name}"):
-            return None
-        raise
+def _report(level, message) -> None:
+    print(f"{'/'.join(sorted(level))}: {message}", file=sys.stderr)
+
+
+def _clip_file(video: Path, source, link_dir: Path):
+    """The file to open as a movie clip so that clip frame 1 is row 0 of the run.
+
+    A whole image folder or video opens as it is.  A sub-range (``--frames``) of an image
+    folder is given as a folder of links to its frames (Blender's clips and the add-on's
+    frame mapping count from a sequence's first image).  A sub-range of a video file has
+    no such clip: None, and the verification shows the renders without the input frames.
+    """
+    video = Path(video)
+    if not video.is_dir():
+        return video if source.start == 0 else None
+    files = [source.file(i) for i in range(len(source))]
+    if source.start == 0:
+        return files[0]
+    import shutil
+    shutil.rmtree(link_dir, ignore_errors=True)
+    link_dir.mkdir(parents=True)
+    for i, f in enumerate(files):
+        (link_dir / f"{i:05d}{f.suffix.lower()}").symlink_to(f.resolve())
+    return link_dir / f"00000{files[0].suffix.lower()}"
+
+
+def _cameras_from_blend(path: Path) -> tuple:
+    """(reference, main or None) camera objects appended from a .blend.
+
+    The reference is the camera whose name contains "ref" (any case), or the only camera;
+    the main camera is that file's scene camera when it is another one.
+    """
+    import bpy
+    with bpy.data.libraries.load(str(path)) as (src, dst):
+        dst.objects = list(src.objects)
+        dst.scenes = list(src.scenes)[:1]
+    cams = [o for o in dst.objects if o is not None and o.type == 'CAMERA']
+    refs = [c for c in cams if "ref" in c.name.lower()] or (cams if len(cams) == 1 else [])
+    if not refs:
+        raise pipeline_error(f"--reference-camera {path}: no camera named '...Reference...' (or a single camera)")
+    ref = refs[0]
+    main = dst.scenes[0].camera if dst.scenes and dst.scenes[0].camera not in (None, ref) else None
+    for obj in (ref, main):
+        if obj is not None and obj.name not in bpy.context.scene.collection.objects:
+            bpy.context.scene.collection.objects.link(obj)
+    return ref, main
+
+
+def pipeline_error(message: str):
+    from . import pipeline
+    return pipeline.BatchError(pipeline.EXIT_BAD_INPUT, message)
 
 
 def print_summary(outcome, stream=sys.stdout) -> None:
@@ -188,6 +284,24 @@ def print_summary(outcome, stream=sys.stdout) -> None:
     stream.flush()
 
 
+class StageProgress:
+    """:class:`engine.progress.ConsoleProgress` per stage label, counted from where the label starts.
+
+    Stages report sub-steps on a scaled bar (``engine.progress.scaled``), so a new label can
+    start at, say, 475/1000; counting from there keeps the rate and the time left meaningful.
+    """
+
+    def __init__(self, console=None):
+        from ..engine.progress import ConsoleProgress
+        self.console = console or ConsoleProgress()
+        self._label, self._base = None, 0
+
+    def __call__(self, done: int, total: int, label: str):
+        if label != self._label:
+            self._label, self._base = label, min(done, total - 1) if total > 0 else 0
+        return self.console(done - self._base, max(total - self._base, 1), label)
+
+
 def main(argv=None) -> int:
     """Parse ``argv`` (default: the arguments after ``--``, else all), run, return the exit code."""
     if argv is None:
@@ -201,11 +315,10 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: 0 for --help, 2 for usage errors
         return int(exc.code or 0)
     from .. import engine
-    from ..engine.progress import ConsoleProgress
     pipeline = _pipeline()
     try:
         settings = settings_from_args(args)
-        outcome = pipeline.run(settings, progress=ConsoleProgress(), log=print, blender_steps=blender_steps)
+        outcome = pipeline.run(settings, progress=StageProgress(), log=print, blender_steps=blender_steps)
     except pipeline.BatchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code

@@ -120,6 +120,8 @@ class KEYPOSE_OT_load_clip(bpy.types.Operator, ImportHelper):
         try:
             tracks.clip_size(clip)
         except EngineError as exc:
+            if clip.users == 0:
+                bpy.data.movieclips.remove(clip)
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
         settings_of(context).clip = clip
@@ -222,7 +224,8 @@ def apply_analysis(context, analysis) -> None:
         it.kept = frame not in upper | lower
         if frame in old:
             it.depth = old[frame]
-    s.beta_default = float(getattr(analysis.upper, "beta", 0.0))
+    beta = getattr(analysis, "beta", None)
+    s.beta_default = float(beta["upper"] if isinstance(beta, dict) else getattr(analysis.upper, "beta", 0.0))
     s.T_default = int(getattr(analysis.upper, "T", 0) or 0)
     for path in _pictures_of(analysis):
         _load_picture(path)
@@ -325,12 +328,12 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
             analysis = run_analyse(analysis_inputs(context))
             from ..engine.frames import open_frames
             src = open_frames(tracks.video_path(s.clip))
-            proposed = np.asarray(stage("transfer", "propose")(frame, src, analysis, ann))
+            out = stage("transfer", "propose")(frame, src, analysis, ann)
             have = tracks.joints_at(s.clip, frame)
         except EngineError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        proposed = proposed[0] if isinstance(proposed, tuple) else proposed
+        proposed = np.asarray(out[0] if isinstance(out, tuple) else out, float)  # (joints, confidence)
         n = 0
         for j, name in enumerate(JOINT_NAMES):
             if np.isfinite(proposed[j]).all() and (self.overwrite or np.isnan(have[j]).any()):
@@ -492,9 +495,9 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, repor
     if matrix is None and s is not None and s.main_camera is not None:
         parent, matrix = s.main_camera, _cv_axes()
     lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
-    if worst > 1e-3:
-        report({'WARNING'}, f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
-                            "the armature uses their median")
+    if worst > 1e-6:
+        report({'INFO'}, f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
+                         "bones are stretched per frame to follow them")
     obj = armature.build_armature(context, lengths, matrix=matrix, parent=parent)
     clip = s.clip if s is not None else None
     start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start

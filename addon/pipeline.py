@@ -428,7 +428,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     outcome.headline.update(frames=len(source), keyframes=len(needed),
                             keyframes_upper=len(analysis.upper.frames), keyframes_lower=len(analysis.lower.frames))
     sheet_path = settings.out / "keyframes.png"
-    timed("report", write_keyframe_sheet, source, analysis, needed, sheet_path)
+    timed("report", write_keyframe_sheet, source, analysis, parts, sheet_path)
     outcome.paths["keyframes"] = sheet_path
 
     if truth is not None:
@@ -499,9 +499,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
 
     # --- Blender: armature, BVH, verification renders.
     if blender_steps is not None:
-        t0 = time.monotonic()
         outcome.paths.update(blender_steps(result_path, settings, source, truth, ref_camera, outcome) or {})
-        timings.setdefault("blender", time.monotonic() - t0)
 
     # --- score against the truth.
     per_frame = {}
@@ -565,49 +563,32 @@ def _jsonable(obj):
 
 
 # ------------------------------------------------------------------------------ pictures
-def _crop_person(image, bbox, pad: float = 0.15):
-    h, w = image.shape[:2]
-    if bbox is None or not np.all(np.isfinite(bbox)):
-        return image
-    x0, y0, x1, y1 = bbox
-    px, py = pad * (x1 - x0), pad * (y1 - y0)
-    x0, x1 = int(max(0, x0 - px)), int(min(w, x1 + px))
-    y0, y1 = int(max(0, y0 - py)), int(min(h, y1 + py))
-    return image[y0:y1, x0:x1] if x1 - x0 > 4 and y1 - y0 > 4 else image
+def write_keyframe_sheet(source, analysis, parts: dict, path: Path) -> Path:
+    """Contact sheet of every keyframe to annotate (both parts), captioned with its video frame.
 
-
-def write_keyframe_sheet(source, analysis, frames: np.ndarray, path: Path) -> Path:
-    """Contact sheet of the keyframes to annotate, cropped to the person, labelled by video frame."""
-    from . import report
-    from ..engine.fileio import atomic_write_bytes
-    bbox = getattr(getattr(analysis, "localisation", None), "bbox", None)
-    thumbs, labels = [], []
-    for f in frames:
-        image = source.read(int(f))
-        if image is None:
-            image = np.zeros((source.size[1], source.size[0], 3), np.uint8)
-        thumbs.append(_crop_person(image, None if bbox is None else bbox[int(f)]))
-        labels.append(f"frame {int(f) + source.start}")
-    sheet = report.contact_sheet(thumbs, labels, cols=10, cell_height=140)
-    atomic_write_bytes(path, report.png_bytes(sheet))
+    Drawn by :func:`engine.pictures.contact_sheet`, the same picture the panel shows.
+    """
+    from ..engine import pictures
+    frames = np.array(sorted(parts), np.int64)
+    loc = analysis.localisation
+    # The picture numbers frames from the run's first; captions add the video's own number
+    # when the run is a sub-range, and which part chose the keyframe.
+    which = {("upper",): "upper", ("lower",): "lower"}
+    captions = [(f"v{int(f) + source.start} " if source.start else "") + which.get(tuple(parts[int(f)]), "both")
+                for f in frames]
+    pictures.contact_sheet(source, frames, np.asarray(loc.head), np.asarray(loc.feet), path, captions=captions)
     return path
 
 
 def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Outcome,
                  per_frame: dict, sheet_path: Path) -> Path:
     """``report.html`` from what the run holds."""
-    import cv2
     from . import report
-    matrices = {}
-    for part in ("upper", "lower"):
-        D = _matrix(analysis, part)
-        if D is not None:
-            matrices[f"{part} body D"] = D
-    keyframes = {part: (np.asarray(getattr(analysis, part).frames), np.asarray(getattr(analysis, part).assign),
-                        np.asarray(getattr(analysis, part).well)) for part in ("upper", "lower")}
-    sheet = cv2.imread(str(sheet_path)) if sheet_path.exists() else None
-    verify = outcome.paths.get("verify_sheet")
-    verify_img = cv2.imread(str(verify)) if verify and Path(verify).exists() else None
+    pics = {k: Path(v) for k, v in (getattr(analysis, "pictures", None) or {}).items() if Path(v).exists()}
+    matrices = {f"{part} body D": pics[f"matrix_{part}"] for part in ("upper", "lower") if f"matrix_{part}" in pics}
+    occurrence = {f"{part} body ({len(getattr(analysis, part).frames)} keyframes)": pics[f"occurrence_{part}"]
+                  for part in ("upper", "lower") if f"occurrence_{part}" in pics}
+    sheets = {"keyframes annotated, both parts": sheet_path} if sheet_path.exists() else {}
     h = outcome.headline
     headline = {"video": str(settings.video), "frames": f"{h.get('frames')} (from video frame {source.start})",
                 "keyframes annotated": f"{h.get('keyframes')} (upper {h.get('keyframes_upper')}, lower "
@@ -616,72 +597,135 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
         headline["PA-MPJPE"] = f"{h['pa_mpjpe_mm']:.1f} mm"
     if "pa_mpjpe_interpolation_mm" in h:
         headline["PA-MPJPE of the keyframe interpolation alone"] = f"{h['pa_mpjpe_interpolation_mm']:.1f} mm"
+    if "mpjpe_mm" in h:
+        headline["sequence MPJPE (one scale, pelvis aligned)"] = f"{h['mpjpe_mm']:.1f} mm"
     if "reference_view_error" in h:
         headline["reference-view error"] = f"{h['reference_view_error']:.4f} of the person's height"
     headline["wall time"] = f"{h.get('wall_time_s', 0):.1f} s  (" + ", ".join(
         f"{k} {v:.1f}" for k, v in outcome.timings.items() if k != "total") + ")"
+    headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
+                           f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, solver {settings.solver}")
     for name, p in sorted(outcome.paths.items()):
         headline[f"file: {name}"] = str(p)
+    notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
+    verify = outcome.paths.get("verify_sheet")
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
-                               headline=headline, matrices=matrices, keyframes=keyframes, keyframe_sheet=sheet,
+                               headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
                                per_frame_error=per_frame or None,
                                annotated_frames=np.asarray(arrays.get("annotated_frames", [])),
-                               confidence=arrays.get("confidence"), verify_sheet=verify_img)
-
-
-def _matrix(analysis, part: str):
-    """The final distance matrix D of one part, from whatever the Analysis holds."""
-    for name in ("D", "matrices", "distances"):
-        holder = getattr(analysis, name, None)
-        if isinstance(holder, dict) and part in holder:
-            v = holder[part]
-            v = v.get("D", v) if isinstance(v, dict) else getattr(v, "D", v)
-            return np.asarray(v)
-    for name in (f"D_{part}", f"{part}_D"):
-        if getattr(analysis, name, None) is not None:
-            return np.asarray(getattr(analysis, name))
-    return None
+                               confidence=arrays.get("confidence"),
+                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes)
 
 
 # ------------------------------------------------------------------------------ reference camera
-def load_reference_camera(path: Path, source) -> dict:
-    """The reference camera relative to the main camera, per frame.
+def place_at_truth(result: dict, truth: dict) -> np.ndarray:
+    """The reconstruction as the reference-view error sees it: one global scale, true pelvis.
 
-    Accepted: a JSON ``{"K": 3x3, "R": 3x3, "t": 3}`` (``R, t`` take the main camera's frame
-    to the reference camera's: ``x_ref = R @ x_main + t``; each may also be per frame,
-    ``(N, 3, 3)`` / ``(N, 3)``); a scene's ``truth.npz`` (``K_ref, R_ref, t_ref, R, t``, world
-    to camera); a ``.blend`` is read by the Blender side.
-
-    Per-frame arrays are in the video's numbering and cut to the source's range.
+    The same alignment :func:`engine.evaluate.evaluate` uses for ``ref_error_height``
+    (:func:`engine.metrics.global_scale`, pelvis at the truth's in every frame), so the
+    verification render shows exactly what that figure measures.
 
     Returns
     -------
-    dict with ``K (N, 3, 3)``, ``R (N, 3, 3)``, ``t (N, 3)`` main -> reference, or
-    ``{"blend": path}``.
+    ndarray of shape (N, J, 3), the main camera's frame, metres
+    """
+    from ..engine import metrics
+    from ..engine.skeleton import ROOT
+    x3 = np.asarray(result["joints_3d"], float)
+    cam = np.asarray(truth["joints_cam"], float)
+    scale = metrics.global_scale(x3, cam)
+    return scale * metrics.root_relative(x3) + cam[:, ROOT:ROOT + 1]
+
+
+def place_in_camera(result: dict, K: np.ndarray) -> np.ndarray:
+    """The reconstruction moved to where the main camera sees the person.
+
+    The result is orthographic: pixel = ``scale * (X, Y) + principal_point``, depth only
+    relative.  Read as weak perspective through the main camera's ``K``, the person stands
+    at depth ``Z = f / scale`` and the image offset of the principal point from ``K``'s
+    centre is ``(pp - c) / scale`` in the same units; joints keep their relative depths.
+    That puts the armature in front of the main camera, where a reference camera that
+    looks at the person sees it (the verification render); shape and rotations are unchanged.
+
+    Parameters
+    ----------
+    result : dict with ``joints_3d (N, J, 3)``, ``scale (N,)``, ``principal_point (2,)``
+    K : ndarray of shape (N, 3, 3) or (3, 3), the main camera's intrinsics per frame
+
+    Returns
+    -------
+    ndarray of shape (N, J, 3), the main camera's frame (OpenCV axes), units of the limb lengths
+    """
+    from ..engine.skeleton import ROOT
+    x3 = np.asarray(result["joints_3d"], float)
+    n = x3.shape[0]
+    K = np.broadcast_to(np.asarray(K, float), (n, 3, 3))
+    s = np.asarray(result["scale"], float).reshape(n)
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise EngineError("result: scale must be positive and finite to place it in the camera")
+    pp = np.asarray(result.get("principal_point", K[0, :2, 2]), float).reshape(2)
+    f = 0.5 * (K[:, 0, 0] + K[:, 1, 1])
+    offset = np.empty((n, 3))
+    offset[:, :2] = (pp[None] - K[:, :2, 2]) / s[:, None]
+    offset[:, 2] = f / s - x3[:, ROOT, 2]
+    return x3 + offset[:, None, :]
+
+
+
+def load_reference_camera(path: Path, source) -> dict:
+    """The reference camera (and the main one when known) in one world frame, per frame.
+
+    Accepted:
+
+    * a scene's ``truth.npz``: ``K, R, t`` (main) and ``K_ref, R_ref, t_ref`` (reference),
+      world -> camera, per frame, plus ``width``/``height``;
+    * a JSON ``{"K": 3x3, "R": 3x3, "t": [3], "width": w, "height": h, "K_main": 3x3}``: the
+      reference camera relative to the main camera (``x_ref = R @ x_main + t``; the world is
+      then the main camera's frame); ``R``/``t`` may also be per frame, ``(N, 3, 3)``/``(N, 3)``;
+      ``K_main`` (optional) places the reconstruction at the person's depth for the render;
+    * a ``.blend`` holding a camera (read on the Blender side).
+
+    Per-frame arrays are in the video's numbering and are cut to the source's range.
+
+    Returns
+    -------
+    dict
+        ``ref``: (K (N, 3, 3), R (N, 3, 3), t (N, 3)); ``main``: the same or None (identity);
+        ``size``: (w, h) of the reference view; or ``{"blend": path}``.
     """
     n, start = len(source), source.start
     if not path.exists():
         raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: not found")
     if path.suffix == ".blend":
         return {"blend": path}
+    main = None
     try:
         if path.suffix == ".npz":
             with np.load(path, allow_pickle=False) as d:
-                R_main, t_main = d["R"], d["t"]
-                R_ref, t_ref, K = d["R_ref"], d["t_ref"], d["K_ref"]
-            # x_ref = R_ref (R_main^T (x_main - t_main)) + t_ref
-            R = R_ref @ np.swapaxes(R_main, -1, -2)
-            t = t_ref - np.einsum("...ij,...j->...i", R, t_main)
+                main = tuple(np.asarray(d[k], float) for k in ("K", "R", "t"))
+                ref = tuple(np.asarray(d[k], float) for k in ("K_ref", "R_ref", "t_ref"))
+                size = (int(d["width"]), int(d["height"])) if "width" in d else tuple(source.size)
         else:
             doc = json.loads(path.read_text())
-            K, R, t = (np.asarray(doc[k], float) for k in ("K", "R", "t"))
-    except (OSError, ValueError, KeyError) as exc:
+            ref = tuple(np.asarray(doc[k], float) for k in ("K", "R", "t"))
+            if "K_main" in doc:  # the world is the main camera's frame
+                main = (np.asarray(doc["K_main"], float), np.eye(3), np.zeros(3))
+            size = (int(doc.get("width", source.size[0])), int(doc.get("height", source.size[1])))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
         raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: cannot read K, R, t ({exc})") from None
-    K, R, t = (np.broadcast_to(a, (n,) + a.shape[-s:]).copy() if a.ndim == s else a
-               for a, s in ((np.asarray(K, float), 2), (np.asarray(R, float), 2), (np.asarray(t, float), 1)))
-    if K.shape[-2:] != (3, 3) or R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,):
-        raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: K and R must be 3x3 and t of length 3")
-    K, R, t = (a[start:start + n] if len(a) > n else a for a in (K, R, t))
-    if not (len(K) == len(R) == len(t) == n):
-        raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: {len(K)} frames for a video range of {n}")
-    return {"K": K, "R": R, "t": t}
+
+    def per_frame(cam, what):
+        out = []
+        for a, rank in zip(cam, (2, 2, 1)):
+            if a.ndim == rank:
+                a = np.broadcast_to(a, (n,) + a.shape).copy()
+            elif len(a) > n:
+                a = a[start:start + n]
+            if a.shape[1:] != ((3, 3) if rank == 2 else (3,)) or len(a) != n:
+                raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: {what} K, R, t have shapes "
+                                                 f"{[x.shape for x in cam]}; expected 3x3, 3x3, 3 (or per frame "
+                                                 f"for the {n} frames of the video range)")
+            out.append(a)
+        return tuple(out)
+    return {"ref": per_frame(ref, "reference"), "main": None if main is None else per_frame(main, "main"),
+            "size": size}

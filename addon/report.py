@@ -1,11 +1,12 @@
 """``report.html``: one self-contained page that shows a run to a person.
 
 The page holds the distance matrices, the keyframe contact sheet and occurrence graph
-(the paper's Fig. 3, 4 and 6), the per-frame error against the truth when there is one,
-the per-frame confidence of the 2D joints, and the verification contact sheet
-(reconstruction seen from the reference camera beside the reference render, Fig. 11).
+(the paper's Fig. 3, 4 and 6, drawn by :mod:`engine.pictures`), the per-frame error against
+the truth when there is one and the per-frame confidence of the 2D joints (drawn here), and
+the verification contact sheet (reconstruction seen from the reference camera beside the
+reference render, Fig. 11, rendered by :mod:`addon.verify`).
 
-Every picture is drawn with OpenCV/numpy into PNG and embedded as a base64 data URI, so
+Every picture is PNG (drawn with OpenCV/numpy, never matplotlib) embedded as a base64 data URI, so
 the file can be mailed or archived on its own.  A small script marks ``<body>`` with
 ``data-images="loaded"`` once every image decoded (``"broken"`` otherwise), which is
 what the headless-browser test reads.  No bpy here: the batch and the tests call it alike.
@@ -144,59 +145,6 @@ def line_plot(series: Sequence[tuple], *, title: str, ylabel: str = "", size=(96
     return img
 
 
-def matrix_image(D: np.ndarray, *, title: str = "", max_size: int = 480) -> np.ndarray:
-    """A distance matrix as a picture: dark = similar, as in the paper's Fig. 3.
-
-    Parameters
-    ----------
-    D : ndarray of shape (N, N)
-    title : str, written above the matrix
-    max_size : int, the longest side in pixels (area-averaged down, nearest up)
-
-    Returns
-    -------
-    image : ndarray of shape (max_size + 22, max_size, 3), uint8 BGR
-    """
-    D = np.asarray(D, np.float32)
-    if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape[0] == 0:
-        raise EngineError(f"report: distance matrix {title!r} has shape {D.shape}, expected (N, N)")
-    finite = D[np.isfinite(D)]
-    # Robust range: a few outlier pairs should not wash the structure out.
-    lo, hi = (np.percentile(finite, [1, 99]) if finite.size else (0.0, 1.0))
-    scaled = np.clip((np.nan_to_num(D, nan=hi) - lo) / max(hi - lo, 1e-12), 0, 1)
-    grey = (scaled * 255).astype(np.uint8)
-    n = D.shape[0]
-    interp = cv2.INTER_AREA if n > max_size else cv2.INTER_NEAREST
-    grey = cv2.resize(grey, (max_size, max_size), interpolation=interp)
-    img = cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO)
-    head = np.full((22, max_size, 3), 255, np.uint8)
-    cv2.putText(head, f"{title}  (N = {n})", (4, 16), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return np.vstack([head, img])
-
-
-def occurrence_image(frames: np.ndarray, assign: np.ndarray, well: Optional[np.ndarray] = None, *,
-                     title: str = "", size=(960, 220)) -> np.ndarray:
-    """Which keyframe represents each frame (the paper's Fig. 6).
-
-    Parameters
-    ----------
-    frames : ndarray of shape (K,), the keyframes (frame indices)
-    assign : ndarray of shape (N,), index into ``frames`` of each frame's closest keyframe
-    well : ndarray of shape (N,) bool or None; frames not well represented are drawn apart
-
-    Returns
-    -------
-    image : ndarray of shape (size[1], size[0], 3), uint8 BGR
-    """
-    assign = np.asarray(assign, float)
-    series = [("well represented", np.where(well, assign, np.nan) if well is not None else assign)]
-    if well is not None:
-        series.append(("not well represented", np.where(~np.asarray(well, bool), assign, np.nan)))
-    k = max(len(frames), 1)
-    return line_plot(series, title=title, ylabel="keyframe #", size=size,
-                     marks=np.asarray(frames), ylim=(-0.5, k - 0.5), points=True)
-
-
 def confidence_image(confidence: np.ndarray, *, size=(960, 260)) -> np.ndarray:
     """Per-frame, per-joint confidence as a heat strip (bright = sure), joints as rows.
 
@@ -227,43 +175,6 @@ def confidence_image(confidence: np.ndarray, *, size=(960, 260)) -> np.ndarray:
     return img
 
 
-def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] = (), *, cols: int = 6,
-                  cell_height: int = 160) -> np.ndarray:
-    """Tile pictures into one sheet, each scaled to ``cell_height`` with its label under it.
-
-    Parameters
-    ----------
-    images : sequence of (H, W, 3) uint8 BGR
-    labels : sequence of str, one per image (may be shorter)
-    cols : int, pictures per row
-    cell_height : int, px
-
-    Returns
-    -------
-    sheet : ndarray of shape (rows * (cell_height + 18), cols * cell_width, 3), uint8 BGR
-    """
-    if not images:
-        raise EngineError("report: a contact sheet needs at least one image")
-    cells = []
-    for i, im in enumerate(images):
-        im = np.asarray(im)
-        if im.ndim == 2:
-            im = cv2.cvtColor(im, cv2.COLOR_GRAY2BGR)
-        w = max(1, int(round(im.shape[1] * cell_height / im.shape[0])))
-        cells.append((cv2.resize(im, (w, cell_height), interpolation=cv2.INTER_AREA),
-                      labels[i] if i < len(labels) else ""))
-    cell_w = max(c.shape[1] for c, _ in cells)
-    cols = max(1, min(cols, len(cells)))
-    rows = -(-len(cells) // cols)
-    sheet = np.full((rows * (cell_height + 18), cols * cell_w, 3), 255, np.uint8)
-    for i, (cell, label) in enumerate(cells):
-        r, c = divmod(i, cols)
-        y, x = r * (cell_height + 18), c * cell_w + (cell_w - cell.shape[1]) // 2
-        sheet[y:y + cell_height, x:x + cell.shape[1]] = cell
-        cv2.putText(sheet, label, (c * cell_w + 4, y + cell_height + 13), _FONT, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
-    return sheet
-
-
 # ------------------------------------------------------------------------------ the page
 _STYLE = """
 body{font-family:system-ui,sans-serif;margin:24px auto;max-width:1000px;color:#222}
@@ -286,8 +197,21 @@ window.addEventListener('load', function () {
 """
 
 
+def _png_file_uri(path: Path) -> str:
+    data = Path(path).read_bytes()
+    if not data.startswith(b"\x89PNG"):
+        raise EngineError(f"report: {path} is not a PNG file")
+    return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+
 def _figure(image, caption: str, alt: str) -> str:
-    src = image if isinstance(image, str) else data_uri(image)
+    """One embedded picture: an array, a PNG file (embedded as it is) or a ready data URI."""
+    if isinstance(image, Path):
+        src = _png_file_uri(image)
+    elif isinstance(image, str):
+        src = image
+    else:
+        src = data_uri(image)
     return (f'<figure><img src="{src}" alt="{html.escape(alt)}">'
             f'<figcaption>{html.escape(caption)}</figcaption></figure>')
 
@@ -321,28 +245,33 @@ def render_html(*, title: str, headline: Mapping[str, str], sections: Sequence[t
 
 
 def build_report(path, *, title: str, headline: Mapping[str, str],
-                 matrices: Optional[Mapping[str, np.ndarray]] = None,
-                 keyframes: Optional[Mapping[str, tuple]] = None,
-                 keyframe_sheet: Optional[np.ndarray] = None,
+                 matrices: Optional[Mapping[str, object]] = None,
+                 occurrence: Optional[Mapping[str, object]] = None,
+                 keyframe_sheets: Optional[Mapping[str, object]] = None,
                  per_frame_error: Optional[Mapping[str, np.ndarray]] = None,
                  annotated_frames: Optional[np.ndarray] = None,
                  confidence: Optional[np.ndarray] = None,
-                 verify_sheet: Optional[np.ndarray] = None,
-                 extra: Sequence[tuple] = ()) -> Path:
+                 verify_sheet=None, notes: Sequence[str] = (), extra: Sequence[tuple] = ()) -> Path:
     """Write ``report.html`` with every picture embedded.
+
+    Pictures are (H, W, 3) uint8 arrays or PNG file paths (``Path``): the distance matrices,
+    occurrence graphs and keyframe contact sheets come drawn by :mod:`engine.pictures`
+    (through the analysis), the verification sheet by :mod:`addon.verify`; the per-frame
+    plots are drawn here.
 
     Parameters
     ----------
     path : output file
     title : str
     headline : mapping label -> text (frames, keyframes, share annotated, errors, time)
-    matrices : mapping name -> (N, N) distance matrix, e.g. ``{"upper D": ..., "lower D": ...}``
-    keyframes : mapping part -> (frames (K,), assign (N,), well (N,) bool or None)
-    keyframe_sheet : (H, W, 3) uint8, the keyframes to annotate
-    per_frame_error : mapping label -> (N,) error in mm (e.g. refined vs interpolation only)
-    annotated_frames : (K,) frames drawn as marks on the error plot
+    matrices : mapping caption -> picture of a distance matrix D (paper Fig. 3)
+    occurrence : mapping caption -> occurrence graph (paper Fig. 6)
+    keyframe_sheets : mapping caption -> keyframe contact sheet (paper Fig. 4)
+    per_frame_error : mapping label -> (N,) PA-MPJPE in mm (e.g. refined, interpolation alone)
+    annotated_frames : (K,) frames drawn as marks on the per-frame plots
     confidence : (N, J) confidence of the 2D joints
-    verify_sheet : (H, W, 3) uint8, reconstruction from the reference camera beside the reference render
+    verify_sheet : picture, reconstruction from the reference camera beside the reference view
+    notes : lines shown under the headline (warnings, files not written)
     extra : more (heading, note, figures) sections
 
     Returns
@@ -350,18 +279,19 @@ def build_report(path, *, title: str, headline: Mapping[str, str],
     Path of the written file.
     """
     sections = []
+    if notes:
+        sections.append(("Notes", " | ".join(notes), []))
     if matrices:
         sections.append(("Distance matrices",
                          "Pose distance between every pair of frames; dark = same pose. Dark off-diagonal "
-                         "stripes are repeated actions (paper Fig. 3).",
-                         [(matrix_image(D, title=name), name) for name, D in matrices.items()]))
-    if keyframes:
-        sections.append(("Keyframe occurrence",
-                         "The keyframe that represents each frame (paper Fig. 6); red lines are the keyframes.",
-                         [(occurrence_image(f, a, w, title=f"{part} body: {len(f)} keyframes"), f"{part} body")
-                          for part, (f, a, w) in keyframes.items()]))
-    if keyframe_sheet is not None:
-        sections.append(("Keyframes to annotate", "", [(keyframe_sheet, "keyframe contact sheet")]))
+                         "stripes are repeated actions (paper Fig. 3); ticks mark the keyframes.",
+                         list((im, cap) for cap, im in matrices.items())))
+    if occurrence:
+        sections.append(("Keyframe occurrence", "The keyframe that represents each frame (paper Fig. 6).",
+                         list((im, cap) for cap, im in occurrence.items())))
+    if keyframe_sheets:
+        sections.append(("Keyframes", "The keyframes annotated (paper Fig. 4).",
+                         list((im, cap) for cap, im in keyframe_sheets.items())))
     if per_frame_error:
         sections.append(("Error against the truth",
                          "Per-frame PA-MPJPE (mm); red lines are the annotated keyframes.",
@@ -376,8 +306,8 @@ def build_report(path, *, title: str, headline: Mapping[str, str],
                                      marks=annotated_frames), "mean")]))
     if verify_sheet is not None:
         sections.append(("Verification from the reference camera",
-                         "Reconstruction rendered from the reference camera beside the reference view "
-                         "(paper Fig. 11 and 12).", [(verify_sheet, "verification contact sheet")]))
+                         "Reference view | reconstruction rendered from the reference camera | input frame "
+                         "with its 2D joints (paper Fig. 11 and 12).", [(verify_sheet, "verification contact sheet")]))
     sections += list(extra)
     page = render_html(title=title, headline=headline, sections=sections)
     path = atomic_write_bytes(Path(path), page.encode("utf-8"))

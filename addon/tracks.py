@@ -8,8 +8,10 @@ lengths kept in the scene settings, into :class:`engine.annotations.Annotations`
 * engine frame ``i`` (0-based row of the video) = clip frame ``i + 1 - frame_offset -
   first``, where ``first`` is the number of the clip's first image relative to the folder's
   lowest-numbered image (0 for a movie file); scene frame = clip frame + ``frame_start`` - 1.
-* engine pixel ``(x, y)`` from the top-left, pixel centres at integers (OpenCV) =
-  ``(co.x * W - 0.5, (1 - co.y) * H - 0.5)`` for a marker's normalised ``co``.
+* engine pixel ``(x, y)`` from the image's top-left corner (the scenes' truth projects
+  with ``cx = W / 2``, so the corner is 0 and the centre W / 2) =
+  ``(co.x * W, (1 - co.y) * H)`` for a marker's normalised ``co`` (Blender's origin is the
+  bottom-left corner).
 """
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ def setup_track_name(mark: str) -> str:
 def clip_size(clip) -> tuple:
     """(width, height) in pixels; EngineError if the clip's file could not be read."""
     w, h = (int(v) for v in clip.size)
-    if w <= 0 or h <= 0:
+    # A file Blender cannot decode still gives a clip, with no frames and a placeholder size.
+    if w <= 0 or h <= 0 or clip.frame_duration <= 0:
         raise EngineError(f"{bpy.path.abspath(clip.filepath)}: the clip does not load (no frames could be read)")
     return w, h
 
@@ -86,12 +89,12 @@ def engine_to_scene_frame(clip, frame: int) -> int:
 
 def to_pixels(co, size) -> tuple:
     w, h = size
-    return (co[0] * w - 0.5, (1.0 - co[1]) * h - 0.5)
+    return (co[0] * w, (1.0 - co[1]) * h)
 
 
 def to_co(xy, size) -> tuple:
     w, h = size
-    return ((xy[0] + 0.5) / w, 1.0 - (xy[1] + 0.5) / h)
+    return (xy[0] / w, 1.0 - xy[1] / h)
 
 
 def _tracks(clip):

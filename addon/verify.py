@@ -24,7 +24,8 @@ def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_
     Parameters
     ----------
     K : ndarray of shape (3, 3) or (N, 3, 3)
-        Intrinsics; per-frame K only uses its first row (focal lengths must not change).
+        Intrinsics; a per-frame focal length (zoom) is keyed as the lens, the principal
+        point must stay put.
     R, t : ndarray of shape (3, 3), (3,) or (N, 3, 3), (N, 3)
         World -> camera (``x_cam = R @ x_world + t``).  Per-frame values animate the camera
         from scene frame ``frame_start`` on.
@@ -38,8 +39,8 @@ def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_
         K = np.broadcast_to(K, (len(R), 3, 3))
     if not (len(K) == len(R) == len(t)) or R.shape[1:] != (3, 3) or t.shape[1:] != (3,):
         raise EngineError(f"camera {name}: K, R, t have shapes {K.shape}, {R.shape}, {t.shape}")
-    if np.ptp(K[:, 0, 0]) > 1e-6 * K[0, 0, 0]:
-        raise EngineError(f"camera {name}: the focal length changes over the frames; zoom is not supported")
+    if np.ptp(K[:, :2, 2], axis=0).max() > 1e-6 * width:
+        raise EngineError(f"camera {name}: the principal point moves over the frames; that is not supported")
     first = posemath.blender_camera_from_krt(K[0], R[0], t[0], width, height)
     data = bpy.data.cameras.get(name) or bpy.data.cameras.new(name)
     data.sensor_fit, data.sensor_width, data.lens = first["sensor_fit"], first["sensor_width"], first["lens"]
@@ -66,6 +67,11 @@ def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_
             anim_compat.key_curve(curves, "location", i, "Object Transforms", frames, loc[:, i])
         for i in range(4):
             anim_compat.key_curve(curves, "rotation_quaternion", i, "Object Transforms", frames, quat[:, i])
+        if np.ptp(K[:, 0, 0]) > 1e-9 * K[0, 0, 0]:      # zoom: key the lens of the camera data
+            lens = K[:, 0, 0] * first["sensor_width"] / width
+            action = anim_compat.new_action(f"{name} lens")
+            anim_compat.assign(data, action)
+            anim_compat.key_curve(anim_compat.fcurves_for(action, data), "lens", 0, "Lens", frames, lens)
     return obj
 
 

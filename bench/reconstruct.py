@@ -102,7 +102,8 @@ def main(argv=None):
     ann.limb_lengths = bone_lengths(cam).mean(0)
     conf = np.ones((n, J))
     for solver in ("none", "lsq"):
-        res = reconstruct(x2, conf, {"upper": every, "lower": every}, ann, solver=solver, fps=fps)
+        res = reconstruct(x2, conf, {"upper": every, "lower": every}, ann, solver=solver, fps=fps,
+                          click_noise=0.0)
         line(f"oracle/{solver}", res, cam)
 
     # Noisy 2D, keyframes from the greedy selection, simulated annotator.

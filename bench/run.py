@@ -94,43 +94,56 @@ def machine() -> dict:
 
 
 # ------------------------------------------------------------------------------ clips
+def bvh_duration(path: Path) -> float:
+    """Seconds of motion in a BVH after its prepended T-pose (frame 1), from the header."""
+    frames = frame_time = None
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("Frames:"):
+                frames = int(line.split()[1])
+            elif line.startswith("Frame Time:"):
+                frame_time = float(line.split()[2])
+                break
+    if not frames or not frame_time:
+        raise RuntimeError(f"{path}: no 'Frames:' / 'Frame Time:' in the BVH header")
+    return (frames - 2) * frame_time
+
+
 def clips(names=None, max_frames=None) -> list:
-    """(name, bvh, scene build options) for the long sequence and each shared clip."""
+    """(name, bvh, scenes.build options) for the long sequence and each shared clip.
+
+    The long sequence is the longest clip rendered at the frame rate that gives it
+    :data:`LONG_FRAMES` frames (real motion, sampled more finely: scenes.build resamples);
+    the others are rendered at 30 fps.
+    """
     found = sorted(SHARED_MOCAP.glob("*.bvh"))
     out = []
     if found:
-        # The longest clip, played at the rate that makes it 1800 frames long if it is
-        # shorter (scenes.build resamples); the motion stays real, only slower.
-        out.append((LONG_NAME, max(found, key=lambda p: p.stat().st_size), {"frames_out": LONG_FRAMES}))
-    out += [(p.stem, p, {}) for p in found]
+        longest = max(found, key=bvh_duration)
+        fps = LONG_FRAMES / bvh_duration(longest)
+        out.append((LONG_NAME, longest, ["--fps", f"{max(fps, 30.0):.4f}", "--frames", f"0:{LONG_FRAMES}"]))
+    out += [(p.stem, p, ["--fps", "30"]) for p in found]
     if names:
         want = set(names)
+        unknown = want - {c[0] for c in out}
+        if unknown:
+            raise SystemExit(f"bench.run: unknown clip(s) {sorted(unknown)}; have {[c[0] for c in out]}")
         out = [c for c in out if c[0] in want]
     if max_frames:
-        out = [(n, b, dict(o, max_frames=max_frames)) for n, b, o in out]
+        out = [(n, b, opts[:2] + ["--frames", f"0:{max_frames}"]) for n, b, opts in out]
     return out
 
 
-def build_args(options: dict, size: str) -> list:
-    args = ["--size", size]
-    if "max_frames" in options or "frames_out" in options:
-        n = min(options.get("frames_out", 10 ** 9), options.get("max_frames", 10 ** 9))
-        args += ["--frames", f"2:{n + 1}"]     # BVH frame 1 is the prepended T-pose
-    return args
-
-
 # ------------------------------------------------------------------------------ whole method
-def run_clip(name: str, bvh: Path, options: dict, size: str, log=print) -> dict:
+def run_clip(name: str, bvh: Path, options: list, size: str, log=print) -> dict:
     """Build (or reuse) the clip's scene, run the batch on it, score it. Returns figures."""
-    from keypose.addon import demo, pipeline
-    from keypose.engine.progress import ConsoleProgress
+    from keypose.addon import batch, demo, pipeline
     scene_dir = OUT / "scenes" / name
-    scene, build_s, built = demo.ensure_scene(bvh, scene_dir, build_args(options, size), log=log, nice=True)
+    scene, build_s, built = demo.ensure_scene(bvh, scene_dir, list(options) + ["--size", size], log=log, nice=True)
     settings = pipeline.Settings(video=scene / "main", out=OUT / "runs" / name, truth=scene / "truth.npz",
                                  reference_camera=scene / "truth.npz", reference_video=scene / "reference",
                                  overwrite=True)
-    from keypose.addon import batch
-    outcome = pipeline.run(settings, progress=ConsoleProgress(), log=log, blender_steps=batch.blender_steps)
+    outcome = pipeline.run(settings, progress=batch.StageProgress(), log=log, blender_steps=batch.blender_steps)
     if outcome.code != pipeline.EXIT_OK:
         raise RuntimeError(f"{name}: batch stopped with code {outcome.code}: {outcome.message}")
     return {"scene": str(scene), "scene_build_s": build_s if built else None, "metrics": outcome.metrics,
@@ -173,7 +186,7 @@ def run_stage(module_name: str, scenes: dict, log=print) -> dict:
     if fn is None:
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
-            rc = mod.main() if hasattr(mod, "main") else None
+            rc = mod.main([]) if hasattr(mod, "main") else None
         return {"all": {"output": buf.getvalue().strip(), **({"exit": rc} if rc else {})}}
     params = inspect.signature(fn).parameters
     if "scene" in params:

@@ -83,7 +83,10 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", default="out/scenes/cmu_002_07_300")
     ap.add_argument("--loops", type=int, default=6, help="repeat the scene for the timing run")
     ap.add_argument("--loc", choices=("localise", "truth"), default="localise")
-    ap.add_argument("--keyframes", choices=("analysis", "truth"), default="truth")
+    ap.add_argument("--keyframes", choices=("analysis", "truth"), default="analysis",
+                    help="keyframes (and head/feet, edge elements) from engine.analyse, or from a truth-pose D")
+    ap.add_argument("--cache", default="out/h5-bench-cache", help="analysis cache folder")
+    ap.add_argument("--sigma", type=float, default=2.0, help="simulated click noise at 640x360, px")
     ap.add_argument("--alpha", type=float, default=0.95)
     ap.add_argument("--no-timing", action="store_true")
     args = ap.parse_args(argv)
@@ -97,30 +100,43 @@ def main(argv=None) -> int:
     visible = truth["visible"].astype(bool)
     setup = annotate_sim.setup_marks(truth, 0)
 
-    t0 = time.perf_counter()
-    if args.loc == "localise":
-        from engine.localise import localise
-        loc = localise(src, setup)
-        head, feet, lost = loc.head, loc.feet, np.zeros(n, bool)
-        lost = ~(np.isfinite(head).all(1) & np.isfinite(feet).all((1, 2)))
+    t_edg = float("nan")
+    if args.keyframes == "analysis":
+        from engine.analyse import analyse, localisation_from_points
+        given = None
+        if args.loc == "truth":
+            given = localisation_from_points(t2d[:, JOINT_INDEX["head"]], truth["feet_2d"], src.size)
+        t0 = time.perf_counter()
+        an = analyse(src, setup, cache_dir=Path(args.cache) / scene.name, localisation=given, pictures=False)
+        t_loc = time.perf_counter() - t0
+        head, feet = an.localisation.head.astype(float), an.localisation.feet.astype(float)
+        lost = an.flags != 0
+        edgels_of = lambda i, image: an.frame_edgels(i % n)  # noqa: E731
+        ks = {"upper": an.upper, "lower": an.lower}
+        D = {p: np.asarray(an.matrices[p]["D"]) for p in ("upper", "lower")}
     else:
-        head, feet, lost = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float), np.zeros(n, bool)
-    t_loc = time.perf_counter() - t0
-
-    regions = learn_regions(src.read(setup["frame"]), setup)
-    t0 = time.perf_counter()
-    cache = {i: extract_edgels(img, regions, head[i], feet[i]) for i, img in src}
-    t_edg = time.perf_counter() - t0
-    edgels_of = lambda i, image: cache[i % n]  # noqa: E731
-
-    th, tf = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
-    D = {"upper": truth_distance(t2d, th, tf, UPPER_BODY), "lower": truth_distance(t2d, th, tf, LOWER_BODY)}
-    ks = {p: select_keyframes(D[p], alpha=args.alpha, fps=src.fps) for p in D}
+        t0 = time.perf_counter()
+        if args.loc == "localise":
+            from engine.localise import localise
+            loc = localise(src, setup)
+            head, feet = loc.head.astype(float), loc.feet.astype(float)
+        else:
+            head, feet = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
+        lost = ~(np.isfinite(head).all(1) & np.isfinite(feet).all((1, 2)))
+        t_loc = time.perf_counter() - t0
+        regions = learn_regions(src.read(setup["frame"]), setup)
+        t0 = time.perf_counter()
+        cache = {i: extract_edgels(img, regions, head[i], feet[i]) for i, img in src}
+        t_edg = time.perf_counter() - t0
+        edgels_of = lambda i, image: cache[i % n]  # noqa: E731
+        th, tf = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
+        D = {"upper": truth_distance(t2d, th, tf, UPPER_BODY), "lower": truth_distance(t2d, th, tf, LOWER_BODY)}
+        ks = {p: select_keyframes(D[p], alpha=args.alpha, fps=src.fps) for p in D}
     frames = np.union1d(ks["upper"].frames, ks["lower"].frames)
     parts = [[p for p in ("upper", "lower") if f in ks[p].frames] for f in frames]
-    ann = annotate_sim.simulate(truth, frames, parts=parts)
+    ann = annotate_sim.simulate(truth, frames, parts=parts, sigma_px=args.sigma)
     print(f"scene {scene} ({n} frames {src.size[0]}x{src.size[1]}), person height "
-          f"{np.median(height):.0f} px median; localisation {args.loc}; keyframes upper {len(ks['upper'].frames)}, "
+          f"{np.median(height):.0f} px median; localisation {args.loc}; keyframes ({args.keyframes}) upper {len(ks['upper'].frames)}, "
           f"lower {len(ks['lower'].frames)}")
 
     well = np.zeros((n, J), bool)
@@ -155,7 +171,7 @@ def main(argv=None) -> int:
     # Proposals: each keyframe left out in turn, proposed from the others.
     hits, total = 0, 0
     for f in frames:
-        rest = annotate_sim.simulate(truth, [g for g in frames if g != f])
+        rest = annotate_sim.simulate(truth, [g for g in frames if g != f], sigma_px=args.sigma)
         pj, pc = T.propose_arrays(int(f), src, head, feet, D["upper"], D["lower"], rest, edgels_of)
         e = np.linalg.norm(pj - t2d[f], axis=1)
         hits += int((np.where(np.isfinite(e), e, np.inf) <= 0.05 * height[f]).sum())
@@ -170,9 +186,9 @@ def main(argv=None) -> int:
         T.transfer_arrays(big, np.tile(head, (loops, 1)), np.tile(feet, (loops, 1, 1)), np.tile(lost, loops),
                           tile(ks["upper"], loops, n), tile(ks["lower"], loops, n), ann, edgels_of)
         dt = time.perf_counter() - t0
-        print(f"timing: {len(big)} frames {src.size[0]}x{src.size[1]} transfer (full, edgels cached) {dt:.1f} s "
-              f"= {1e3 * dt / len(big):.1f} ms/frame; edge elements {1e3 * t_edg / n:.1f} ms/frame "
-              f"(would add {t_edg * loops:.1f} s uncached); localisation {t_loc:.1f} s for {n}")
+        print(f"timing: {len(big)} frames {src.size[0]}x{src.size[1]}, transfer (full; edge elements from the "
+              f"analysis, frames decoded here) {dt:.1f} s = {1e3 * dt / len(big):.1f} ms/frame "
+              f"[before it: analysis/localisation {t_loc:.1f} s, edge elements {t_edg:.1f} s for {n} frames]")
     return 0
 
 

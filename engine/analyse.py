@@ -21,6 +21,7 @@ keyframe of the nearest measured frame.  The stage goes on and says so in ``warn
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 from dataclasses import dataclass, field
@@ -69,7 +70,8 @@ class Analysis:
     regions : RegionModel
     edgels : EdgelSet
     cache_dir : Path or None
-    key : str
+    key, features_key : str
+        Cache keys of the selection and of the features.
     """
     n_frames: int
     fps: float
@@ -86,6 +88,7 @@ class Analysis:
     edgels: Optional[EdgelSet] = None
     cache_dir: Optional[Path] = None
     key: str = ""
+    features_key: str = ""
 
     @property
     def valid(self) -> np.ndarray:
@@ -285,7 +288,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     for p, part in enumerate(PARTS):
         C = mats[part]["C"]
         b = beta.get(part) if isinstance(beta, dict) else beta
-        b = choose_beta(np.asarray(C), fps=fps, T=T) if b is None else float(b)
+        b = choose_beta(np.asarray(C), fps=fps) if b is None else float(b)
         D = smooth(np.asarray(C), b)
         ks = select_keyframes(D, alpha=alpha, T=T, beta=b, valid=valid)
         covered = int(ks.covered.sum())
@@ -298,7 +301,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         report(prog, p + 1, 3, "keyframes")
     result = Analysis(n_frames=N, fps=fps, size=tuple(source.size), localisation=loc, upper=keysets["upper"],
                       lower=keysets["lower"], matrices=matrices, beta=betas, flags=flags, warnings=warnings,
-                      regions=regions, edgels=es, cache_dir=cache, key=akey)
+                      regions=regions, edgels=es, cache_dir=cache, key=akey, features_key=fkey)
     if pictures:
         result.pictures = draw_pictures(result, source, cache / f"pictures-{akey}")
     report(prog, 3, 3, "pictures")
@@ -411,8 +414,10 @@ def _save_features(cache, fkey, loc, regions, es, flags, warnings, mats) -> None
 
 
 def _save_npy(path: Path, array) -> None:
-    from .fileio import _atomic
-    _atomic(path, lambda fh: np.save(fh, np.asarray(array, np.float32)))
+    from .fileio import atomic_write_bytes
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(array, np.float32))
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _load_features(cache: Path, fkey: str):
@@ -446,7 +451,7 @@ def save_analysis(result: Analysis, cache: Path) -> None:
     for part in PARTS:
         arrays.update(result.keyframes(part).to_arrays(part + "_"))
     atomic_savez(cache / f"keyframes-{akey}.npz", **arrays)
-    fkey = _find_fkey(result, cache)
+    fkey = result.features_key
     atomic_write_json(cache / f"analysis-{akey}.json", {
         "format": "keypose-analysis", "version": VERSION, "key": akey, "features": fkey,
         "n_frames": result.n_frames, "fps": result.fps, "size": list(result.size),
@@ -454,15 +459,6 @@ def save_analysis(result: Analysis, cache: Path) -> None:
         "keyframes": {p: [int(f) for f in result.keyframes(p).frames] for p in PARTS},
         "flagged": {str(k): v for k, v in result.flagged().items()},
     })
-
-
-def _find_fkey(result: Analysis, cache: Path) -> str:
-    # The features file whose A matrix is the one in the result (the result was built from it).
-    A = result.matrices["upper"]["A"]
-    name = getattr(A, "filename", None)
-    if name:
-        return Path(name).name.split("-")[1]
-    raise EngineError("analysis: features were not saved before the selection")
 
 
 def load_analysis(cache, akey: str) -> Optional[Analysis]:
@@ -490,6 +486,6 @@ def load_analysis(cache, akey: str) -> Optional[Analysis]:
                         localisation=loc, upper=keysets["upper"], lower=keysets["lower"], matrices=mats,
                         beta={k: float(v) for k, v in info["beta"].items()}, flags=flags, pictures=pictures,
                         warnings=list(info.get("warnings", [])), regions=regions, edgels=es,
-                        cache_dir=cache, key=akey)
+                        cache_dir=cache, key=akey, features_key=info["features"])
     except (OSError, ValueError, KeyError, json.JSONDecodeError):
         return None

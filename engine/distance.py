@@ -198,7 +198,7 @@ def smooth(C: np.ndarray, beta: float) -> np.ndarray:
     return np.ascontiguousarray(0.5 * (D + D.T)) if np.allclose(C, C.T) else np.ascontiguousarray(D)
 
 
-def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=None, T=None, progress=None) -> dict:
+def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=None, progress=None) -> dict:
     """A, B, C, D for the upper and the lower body.
 
     Parameters
@@ -208,8 +208,8 @@ def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=Non
     beta : float or dict, optional
         Threshold for D (one value or ``{"upper": b, "lower": b}``); default
         :func:`engine.keyframes.choose_beta` of each part's C.
-    fps, T : optional
-        Passed to :func:`choose_beta`.
+    fps : float, optional
+        Frame rate, for :func:`choose_beta`.
     progress : callable, optional
 
     Returns
@@ -225,7 +225,7 @@ def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=Non
     for p, name in enumerate(PARTS):
         A, B, C = combine(count[p], total[p], n[p])
         b = beta.get(name) if isinstance(beta, dict) else beta
-        b = choose_beta(C, fps=fps, T=T) if b is None else float(b)
+        b = choose_beta(C, fps=fps) if b is None else float(b)
         out[name] = {"A": A, "B": B, "C": C, "D": smooth(C, b)}
         out["beta"][name] = b
     return out

@@ -215,13 +215,13 @@ _TABLE = (
 
 def format_table(figures: dict) -> str:
     """A readable two-column table of :func:`evaluate`'s figures."""
-    lines = [f"{'metric':<32s} {'value':>12s}  unit", "-" * 60]
+    lines = [f"{'metric':<32s} {'value':>16s}  unit", "-" * 64]
     for label, key, unit, fmt in _TABLE:
         value = figures.get(key)
         text = "n/a" if value is None else fmt.format(value)
         if key == "off_axis_deg_mean":
             text = f"{value:.2f} / {figures['off_axis_deg_max']:.2f}"
-        lines.append(f"{label:<32s} {text:>12s}  {unit}")
+        lines.append(f"{label:<32s} {text:>16s}  {unit}".rstrip())
     lines.append(f"({figures['frames']} frames at {figures['fps']:g} fps)")
     return "\n".join(lines)
 

@@ -77,19 +77,22 @@ def symmetry_per_radius(image, radii, alpha: float = 2.0, beta: float = 0.1, mod
     signs = {"both": (1, -1), "bright": (1,), "dark": (-1,)}[mode]
     for r, n in enumerate(radii):
         dx, dy = np.rint(n * ux).astype(np.intp), np.rint(n * uy).astype(np.intp)
-        O = np.zeros(h * w)
-        M = np.zeros(h * w)
+        idx, wsign, wmag = [], [], []
         for sign in signs:
             px, py = xs + sign * dx, ys + sign * dy
             inside = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-            idx = py[inside] * w + px[inside]
-            O += sign * np.bincount(idx, minlength=h * w)
-            M += sign * np.bincount(idx, weights=m[inside], minlength=h * w)
+            idx.append(py[inside] * w + px[inside])
+            wsign.append(np.full(idx[-1].size, float(sign)))
+            wmag.append(sign * m[inside])
+        idx, wsign, wmag = np.concatenate(idx), np.concatenate(wsign), np.concatenate(wmag)
+        O = np.bincount(idx, weights=wsign, minlength=h * w)
+        M = np.bincount(idx, weights=wmag, minlength=h * w)
         k = 8.0 if n == 1 else 9.9
-        F = (M / k) * (np.minimum(np.abs(O), k) / k) ** alpha  # |clip(O)| = min(|O|, k)
-        sigma = 0.25 * n
-        out[r] = cv2.GaussianBlur(F.reshape(h, w).astype(np.float32), (0, 0), sigma,
-                                  borderType=cv2.BORDER_CONSTANT)
+        # F vanishes where no vote landed: evaluate it at the voted pixels only
+        # (a pixel voted twice is written twice with the same value).
+        F = np.zeros(h * w, np.float32)
+        F[idx] = (M[idx] / k) * (np.minimum(np.abs(O[idx]), k) / k) ** alpha  # |clip(O)| = min(|O|, k)
+        out[r] = cv2.GaussianBlur(F.reshape(h, w), (0, 0), 0.25 * n, borderType=cv2.BORDER_CONSTANT)
     return out
 
 

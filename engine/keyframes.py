@@ -102,24 +102,27 @@ def scaled_T(fps=None, T=None) -> int:
     return max(1, int(round(REFERENCE_T * fps / REFERENCE_FPS)))
 
 
-def choose_beta(C: np.ndarray, fps=None, T=None) -> float:
+BETA_PERCENTILE = 90
+"""beta admits this share of the distances between frames 1/25 s apart."""
+
+
+def choose_beta(C: np.ndarray, fps=None) -> float:
     """The well-represented threshold beta, from the data.
 
-    Rule: beta is the median, over frames ``i``, of ``C(i, i + h)`` with ``h = max(1, T // 2)``:
-    the typical pose change over half the interpolation span.  A frame of W is then no further
-    from its keyframe than a frame usually is from one ``T/2`` frames away, which is the error
-    the interpolation of J (gaps shorter than T) already accepts.  It adapts to the motion's
-    speed, the frame rate (through T) and the distance's own units; a sequence standing still
-    gets a small beta, a fast one a larger beta.
+    The paper wants ``C(i, j) < beta`` to mean "extremely likely the same pose" (section 4.2).
+    Frames 1/25 s apart (``s = max(1, round(fps / 25))`` frames; one frame at 25 or 30 fps)
+    show the same pose up to measurement noise and a sliver of motion, so beta is the
+    :data:`BETA_PERCENTILE`-th percentile of ``C(i, i + s)`` over the sequence: a pair of frames
+    counts as the same pose when it is as close as near-simultaneous frames nearly always are.
+    The rule follows the distance's own units and noise, the person's scale (distances are in
+    head-to-feet units) and the frame rate; a still subject gets beta at its noise level.
 
     Parameters
     ----------
     C : ndarray of shape (N, N)
-        Distance matrix (C or D of section 4.2), symmetric, finite.
+        Distance matrix (C or D of section 4.2), finite.
     fps : float, optional
-        Frame rate; scales T as in :func:`scaled_T`.
-    T : int, optional
-        Interpolation span in frames, overriding the fps rule.
+        Frame rate (default 25).
 
     Returns
     -------
@@ -128,15 +131,14 @@ def choose_beta(C: np.ndarray, fps=None, T=None) -> float:
     """
     C = _check_square(C, "C")
     n = C.shape[0]
-    h = max(1, scaled_T(fps, T) // 2)
-    h = min(h, n - 1)
-    if h < 1:
+    fps = REFERENCE_FPS if fps is None or not np.isfinite(fps) or fps <= 0 else float(fps)
+    s = min(max(1, int(round(fps / REFERENCE_FPS))), n - 1)
+    if s < 1:
         return 1.0  # one frame: any positive beta makes it well-represented by itself
-    band = np.diagonal(C, offset=h)
-    band_t = np.diagonal(C, offset=-h)
-    beta = float(np.median(0.5 * (band.astype(np.float64) + band_t)))
+    band = 0.5 * (np.diagonal(C, offset=s).astype(np.float64) + np.diagonal(C, offset=-s))
+    beta = float(np.percentile(band, BETA_PERCENTILE))
     if not beta > 0:
-        # Identical frames (a still scene): beta must still admit D(k, k) = 0 and exact repeats.
+        # Identical frames: beta must still admit D(k, k) = 0 and exact repeats.
         positive = C[C > 0]
         beta = float(positive.min()) if positive.size else 1.0
     return beta
@@ -236,7 +238,7 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     if not (0.0 < float(alpha) <= 1.0):
         raise EngineError(f"alpha must be in (0, 1], got {alpha}")
     T = scaled_T(fps, T)
-    beta = choose_beta(D, fps=fps, T=T) if beta is None else float(beta)
+    beta = choose_beta(D, fps=fps) if beta is None else float(beta)
     if not np.isfinite(beta) or beta <= 0:
         raise EngineError(f"beta must be a positive number, got {beta}")
     need = int(np.ceil(alpha * n - 1e-9))

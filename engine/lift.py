@@ -10,6 +10,15 @@ length is known to be inflated, e.g. by perspective or by a mis-click), below 1 
 because some depth would be imaginary.  The sign of each ``dZ`` is the annotation's depth flag
 (+1 "away": the child end is deeper, camera z forward).
 
+Noisy clicks.  ``s_min`` is a maximum over links, so click noise on a short link (a hip is a
+few pixels long in a wide shot) inflates it, and every other link is then tilted out of the
+image plane: 2 px of noise on a 150 px person gives depth errors of 10-20 cm.  Given the click
+noise ``noise_px`` (standard deviation per coordinate), a projected length is known only to
+``+- 2 sqrt(2) noise_px`` (two clicks, two standard deviations), so the bound Taylor's
+reasoning actually supports is ``s_min = max_k (|du_k| - 2 sqrt(2) noise_px) / l_k``; links
+whose measured length then exceeds ``s * l_k`` are taken to lie in the image plane
+(``dZ = 0``).  ``noise_px = 0`` (the default) is Taylor's exact rule.
+
 Coordinates of the result are the camera frame of :mod:`engine.results`: x right, y down,
 z away, in the units of the limb lengths, with ``x, y = pixel / s`` and the pelvis at ``z = 0``.
 """
@@ -109,7 +118,7 @@ def scale_bounds(joints_2d: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return (np.linalg.norm(du, axis=-1) / lengths).max(axis=1)
 
 
-def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None):
+def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None, noise_px=0.0):
     """Taylor's reconstruction of each keyframe's 3D pose.
 
     Parameters
@@ -125,6 +134,9 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None)
         ``s = margin * s_min``, at least 1 (module docstring).
     frames : array_like of shape (K,), optional
         Video frame of each row, used only to name the frame in error messages.
+    noise_px : float or array_like of shape (K,)
+        Click noise (pixels, per coordinate) discounted from projected lengths when bounding
+        ``s`` (module docstring); 0 = Taylor's exact rule.
 
     Returns
     -------
@@ -163,15 +175,23 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None)
         raise EngineError(f"keyframe {names[r]}: link {LINK_NAMES[i]} has no depth flag "
                           f"(toward/away), got {flags[r, i]!r}")
 
-    s_min = scale_bounds(x, lengths)
+    noise = np.broadcast_to(np.asarray(noise_px, dtype=np.float64), (k,))
+    if not (np.isfinite(noise).all() and (noise >= 0).all()):
+        raise EngineError(f"noise_px must be finite and >= 0, got {noise_px!r}")
+    du = x[:, LINKS[:, 1]] - x[:, LINKS[:, 0]]                       # (K, L, 2) px
+    d = np.linalg.norm(du, axis=-1)
+    s_min = ((d - 2.0 * np.sqrt(2.0) * noise[:, None]) / lengths).max(axis=1)
+    exact = scale_bounds(x, lengths)
+    # Discounting must never leave no scale at all: fall back to Taylor's bound if it would.
+    s_min = np.where(s_min > 0, s_min, exact)
     degenerate = np.flatnonzero(~(s_min > 0) | ~np.isfinite(s_min))
     if degenerate.size:
         raise EngineError(f"keyframe {names[degenerate[0]]}: all joints coincide, no scale s exists")
     s = margin * s_min
 
-    du = x[:, LINKS[:, 1]] - x[:, LINKS[:, 0]]                       # (K, L, 2) px
-    planar = np.sum(du ** 2, axis=-1) / s[:, None] ** 2               # (K, L)
-    # s >= s_min makes the radicand >= 0 up to rounding; clip only that rounding.
+    planar = d ** 2 / s[:, None] ** 2                                 # (K, L)
+    # With noise_px = 0, s >= s_min makes the radicand >= 0 up to rounding; otherwise the
+    # links longer than the discounted bound allows are in the image plane.
     dz = flags * np.sqrt(np.clip(lengths ** 2 - planar, 0.0, None))
 
     joints_3d = np.empty((k, J, 3))

@@ -19,9 +19,11 @@ Stages: :func:`learn_head_feet` (set-up frame), :func:`detect_candidates` (one f
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
+from functools import lru_cache
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -60,6 +62,7 @@ MISS_SCORE = 0.15    # a candidate weaker than this share of the set-up response
                      # less than declaring the target missing for that frame
 FOLLOW_SCORE = 0.5   # the on-line follower trusts only detections this strong
 N_CANDIDATES = 8     # per target and frame
+FEET_BELOW_HEAD = 0.3  # a foot's centre lies at least this far (x H) below the head's
 MAX_FOOT_SPREAD = 0.9  # feet further apart than 0.9 H in the image are not one person's
 LOST_GRACE = 3       # frames of low confidence before the search widens to the whole frame
 
@@ -133,7 +136,8 @@ class Localisation:
     confidence : ndarray of shape (N,)
         In [0, 1]; 0 where lost.
     lost : ndarray of shape (N,), bool
-        Head or a foot not found; its position is interpolated from the neighbouring frames.
+        The head or both feet not found: positions interpolated from the neighbouring
+        frames.  A single hidden foot is flagged in ``feet_lost`` only (and filled likewise).
     scale : ndarray of shape (N,)
         Person's image height H (px) followed over time.
     head_lost : ndarray of shape (N,), bool
@@ -170,17 +174,53 @@ def _disc_mask(shape, centres, radius) -> np.ndarray:
     return mask
 
 
-def _ratio_histogram(lab: np.ndarray, fg: np.ndarray, bg: np.ndarray) -> np.ndarray:
-    """P(fg | colour) from a target patch against background pixels, in [0, 255]."""
-    h_fg = cv2.calcHist([lab], [0, 1, 2], fg, list(_LAB_BINS), _LAB_RANGES)
-    h_bg = cv2.calcHist([lab], [0, 1, 2], bg, list(_LAB_BINS), _LAB_RANGES)
+def _bin_index(lab: np.ndarray) -> np.ndarray:
+    """(H, W) flat histogram bin of each pixel, the uniform binning calcBackProject uses."""
+    q = lab >> np.array([5, 4, 4], np.uint8)  # 256 / 8 and 256 / 16 levels per bin
+    return (q[..., 0].astype(np.intp) * _LAB_BINS[1] + q[..., 1]) * _LAB_BINS[2] + q[..., 2]
+
+
+def _histogram(bins: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    h = np.bincount(bins.ravel(), weights=weights.ravel(), minlength=int(np.prod(_LAB_BINS)))
+    h = h.reshape(_LAB_BINS) / max(h.sum(), 1e-12)
     # A patch of a few hundred pixels leaves most bins empty: spread each count over its
     # neighbours so that slightly different shading of the same colour still scores.
-    h_fg = ndimage.gaussian_filter(h_fg / max(h_fg.sum(), 1.0), 0.7, mode="constant")
-    h_bg = ndimage.gaussian_filter(h_bg / max(h_bg.sum(), 1.0), 0.7, mode="constant")
+    return ndimage.gaussian_filter(h, 0.7, mode="constant")
+
+
+def _ratio_histogram(bins: np.ndarray, fg: np.ndarray, bg: Sequence[np.ndarray]) -> np.ndarray:
+    """P(target | colour) in [0, 255]: target pixel weights against background weights.
+
+    ``bg`` is a list of weight images, each normalised on its own, so that a small but
+    telling background (the rest of the subject) counts as much as the whole frame.
+    """
+    h_fg = _histogram(bins, fg)
+    h_bg = np.mean([_histogram(bins, b) for b in bg], axis=0)
     post = h_fg / (h_fg + h_bg + 1e-12)
-    post[h_fg < 1e-4 * h_fg.max()] = 0.0  # colours never seen on the target
+    post[h_fg < 1e-3 * h_fg.max()] = 0.0  # colours hardly seen on the target
     return (255.0 * post).astype(np.float32)
+
+
+def _kernel_weights(shape, centres, radius) -> np.ndarray:
+    """Epanechnikov weights within ``radius`` of each centre: the patch's middle counts most,
+    its rim (partly background, partly a neighbouring body part) least."""
+    h, w = shape[:2]
+    ys, xs = np.mgrid[0:h, 0:w]
+    out = np.zeros((h, w))
+    for c in centres:
+        d2 = ((xs - c[0]) ** 2 + (ys - c[1]) ** 2) / max(radius, 1.0) ** 2
+        out += np.clip(1.0 - d2, 0.0, None)
+    return out
+
+
+def _body_strip(shape, setup: dict, height: float) -> np.ndarray:
+    """(H, W) uint8 mask of a band from the head to the feet, 0.2 H wide (torso width)."""
+    mask = np.zeros(shape[:2], np.uint8)
+    feet = (np.asarray(setup["l_foot"], float) + np.asarray(setup["r_foot"], float)) / 2
+    a = tuple(int(round(v)) for v in setup["head"])
+    b = tuple(int(round(v)) for v in feet)
+    cv2.line(mask, a, b, 255, max(int(round(0.2 * height)), 1))
+    return mask
 
 
 def estimate_height(setup: dict) -> float:
@@ -231,16 +271,19 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
     """
     _check_setup(image, setup)
     height = estimate_height(setup)
-    lab = cv2.cvtColor(image, cv2.COLOR_BGR2Lab)
+    bins = _bin_index(cv2.cvtColor(image, cv2.COLOR_BGR2Lab))
     r_head, r_foot = HEAD_RADIUS * height, FOOT_RADIUS * height
-    head_fg = _disc_mask(image.shape, [setup["head"]], 0.8 * r_head)
-    feet_fg = _disc_mask(image.shape, [setup["l_foot"], setup["r_foot"]], 0.8 * r_foot)
-    # Background: everything but a margin around the marked patch, so that the patch's own
-    # rim (partly background, partly target) counts for neither.
-    head_bg = cv2.bitwise_not(_disc_mask(image.shape, [setup["head"]], 1.5 * r_head))
-    feet_bg = cv2.bitwise_not(_disc_mask(image.shape, [setup["l_foot"], setup["r_foot"]], 1.5 * r_foot))
-    model = HeadFeetModel(_ratio_histogram(lab, head_fg, head_bg), _ratio_histogram(lab, feet_fg, feet_bg),
-                          height, 1.0, 1.0, dict(setup), (image.shape[1], image.shape[0]))
+    heads, feet = [setup["head"]], [setup["l_foot"], setup["r_foot"]]
+    body = _body_strip(image.shape, setup, height) > 0
+    hists = []
+    for marks, radius in ((heads, r_head), (feet, r_foot)):
+        # Background: the frame and, weighted as much, the rest of the subject (a foot
+        # patch holds some leg, a head patch some neck), both without a margin around the
+        # marked patches, whose rim is partly target and partly not.
+        keep = _disc_mask(image.shape, marks, 1.5 * radius) == 0
+        hists.append(_ratio_histogram(bins, _kernel_weights(image.shape, marks, radius),
+                                      [keep.astype(float), (keep & body).astype(float)]))
+    model = HeadFeetModel(hists[0], hists[1], height, 1.0, 1.0, dict(setup), (image.shape[1], image.shape[0]))
     # Reference responses: the strongest FRST peak near each mark on the set-up frame.
     cand = detect_candidates(image, model, height)
     marks = {"head": np.asarray([setup["head"]], float),
@@ -263,37 +306,48 @@ def _radii(radius: float) -> list:
     return sorted({max(1, int(round(radius * s))) for s in RADIUS_SPREAD})
 
 
-def _peaks(S: np.ndarray, radius: float, k: int):
-    """Top-k local maxima of S, each refined to the S-weighted centroid around it.
+@lru_cache(maxsize=8)
+def _grids(h: int, w: int):
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    return xs, ys
 
-    An ellipse's FRST response has twin maxima at its centres of curvature; mean-shift
-    over a box of the expected size pulls them back to the ellipse's centre.
+
+def _peaks(S: np.ndarray, radius: float, k: int):
+    """Top-k local maxima of S, each refined by mean-shift on the positive response.
+
+    An ellipse's FRST response has twin maxima at its centres of curvature; a few
+    mean-shift steps over a box of the expected size pull them back to its centre.
+
+    Returns
+    -------
+    pos : ndarray of shape (k', 2)
+        x, y in S's pixels, k' <= k.
+    value : ndarray of shape (k',)
+        S at the maxima.
     """
     size = 2 * max(int(round(radius)), 1) + 1
-    kernel = np.ones((size, size), np.uint8)  # square: dilation is separable, hence fast
-    S32 = S.astype(np.float32)
-    is_peak = (S32 >= cv2.dilate(S32, kernel)) & (S32 > 0)
-    ys, xs = np.nonzero(is_peak)
-    if ys.size == 0:
+    S32 = S.astype(np.float32, copy=False)
+    # A square neighbourhood: the dilation is separable, hence fast.
+    is_peak = (S32 >= cv2.dilate(S32, np.ones((size, size), np.uint8))) & (S32 > 0)
+    found = cv2.findNonZero(is_peak.view(np.uint8))
+    if found is None:
         return np.zeros((0, 2)), np.zeros(0)
+    xs, ys = found[:, 0, 0], found[:, 0, 1]
     order = np.argsort(-S32[ys, xs], kind="stable")[:k]
-    ys, xs = ys[order], xs[order]
-    pos = np.clip(S32, 0, None)
+    xs, ys = xs[order], ys[order]
     h, w = S.shape
-    gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
-    box = (size, size)
-    wsum = cv2.boxFilter(pos, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    wx = cv2.boxFilter(pos * gx, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    wy = cv2.boxFilter(pos * gy, -1, box, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    # A few mean-shift steps: each moves the point to the centroid of the box around it.
+    gx, gy = _grids(h, w)
+    pos = np.clip(S32, 0, None)
+    box = dict(ddepth=-1, ksize=(size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    wsum, wx, wy = cv2.boxFilter(pos, **box), cv2.boxFilter(pos * gx, **box), cv2.boxFilter(pos * gy, **box)
     cx, cy = xs.astype(float), ys.astype(float)
-    for _ in range(3):
+    for _ in range(3):  # mean-shift: move to the centroid of the box around the point
         iy, ix = np.clip(np.rint(cy).astype(np.intp), 0, h - 1), np.clip(np.rint(cx).astype(np.intp), 0, w - 1)
         ws = wsum[iy, ix]
         ok = ws > 0
         cx = np.where(ok, wx[iy, ix] / np.where(ok, ws, 1.0), cx)
         cy = np.where(ok, wy[iy, ix] / np.where(ok, ws, 1.0), cy)
-    return np.stack([cx, cy], axis=1), S[ys, xs].astype(float)
+    return np.stack([cx, cy], axis=1), S32[ys, xs].astype(float)
 
 
 def _pad(pos: np.ndarray, score: np.ndarray, k: int):
@@ -302,8 +356,37 @@ def _pad(pos: np.ndarray, score: np.ndarray, k: int):
     return out_p, out_s
 
 
+def _clip_box(box, w: int, h: int):
+    if box is None:
+        return 0, 0, w, h
+    x0, y0 = int(max(0, np.floor(box[0]))), int(max(0, np.floor(box[1])))
+    return x0, y0, int(min(w, np.ceil(box[2]))), int(min(h, np.ceil(box[3])))
+
+
+def _blobs(image, box, hist, radius_px: float, shrink: float, ref: float, k: int):
+    """Top-k FRST blobs of one colour model inside ``box``: (k, 2) px and (k,) scores."""
+    x0, y0, x1, y1 = box
+    cw, ch = int(round((x1 - x0) / shrink)), int(round((y1 - y0) / shrink))
+    radius = radius_px / shrink
+    if min(cw, ch) < 2 * radius + 2:  # too small to hold the target: nothing to find
+        return _pad(np.zeros((0, 2)), np.zeros(0), k)
+    lab = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2Lab)
+    # A 3-D numpy array would reach OpenCV as a 2-D many-channel Mat: wrap it as 3-D.
+    bp = cv2.calcBackProject([lab], [0, 1, 2], cv2.Mat(hist, wrap_channels=False), _LAB_RANGES, scale=1)
+    if shrink > 1:
+        bp = cv2.resize(bp, (cw, ch), interpolation=cv2.INTER_AREA)
+    # Low-pass: speckle in the back-projection (noise, texture) must not vote.
+    bp = cv2.GaussianBlur(bp.astype(np.float32), (0, 0), max(radius / 3, 0.5))
+    S = radial_symmetry(bp, _radii(radius), alpha=2.0, beta=0.1, mode="bright")
+    pos, score = _peaks(S, 1.5 * radius, k)
+    # Back to full-image pixels (pixel centres scale about their own centre).
+    pos = (pos + 0.5) * [(x1 - x0) / cw, (y1 - y0) / ch] - 0.5 + [x0, y0]
+    return _pad(pos, score / ref, k)
+
+
 def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float,
-                      window=None, k: int = N_CANDIDATES) -> FrameCandidates:
+                      window=None, k: int = N_CANDIDATES, head_window=None,
+                      feet_window=None) -> FrameCandidates:
     """Head and foot candidates of one frame.
 
     Parameters
@@ -316,6 +399,8 @@ def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float
         Search only here (clipped to the image); default the whole frame.
     k : int
         Candidates kept per target.
+    head_window, feet_window : (x0, y0, x1, y1), optional
+        Separate search regions for the head and the feet; each overrides ``window``.
 
     Returns
     -------
@@ -323,33 +408,14 @@ def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float
         Positions in full-image pixels; scores as shares of the set-up responses.
     """
     h, w = image.shape[:2]
-    if window is None:
-        x0, y0, x1, y1 = 0, 0, w, h
-    else:
-        x0, y0 = (int(max(0, np.floor(v))) for v in window[:2])
-        x1, y1 = int(min(w, np.ceil(window[2]))), int(min(h, np.ceil(window[3])))
     scale = float(prev_scale)
     shrink = max(1.0, FOOT_RADIUS * scale / FOOT_RADIUS_WORK)
-    cw, ch = int(round((x1 - x0) / shrink)), int(round((y1 - y0) / shrink))
-    r_head, r_foot = HEAD_RADIUS * scale / shrink, FOOT_RADIUS * scale / shrink
-    if min(cw, ch) < 2 * r_head + 2:  # window too small to hold a head: nothing to find
-        return FrameCandidates.empty(scale, k)
-    lab = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2Lab)
-    found = {}
-    for name, hist, radius, ref in (("head", model.head_hist, r_head, model.head_ref),
-                                    ("feet", model.feet_hist, r_foot, model.feet_ref)):
-        # A 3-D numpy array would reach OpenCV as a 2-D many-channel Mat: wrap it as 3-D.
-        bp = cv2.calcBackProject([lab], [0, 1, 2], cv2.Mat(hist, wrap_channels=False), _LAB_RANGES, scale=1)
-        if shrink > 1:
-            bp = cv2.resize(bp, (cw, ch), interpolation=cv2.INTER_AREA)
-        # Low-pass: speckle in the back-projection (noise, texture) must not vote.
-        bp = cv2.GaussianBlur(bp.astype(np.float32), (0, 0), max(radius / 3, 0.5))
-        S = radial_symmetry(bp, _radii(radius), alpha=2.0, beta=0.1, mode="bright")
-        pos, score = _peaks(S, 1.5 * radius, k)
-        # Back to full-image pixels (pixel centres scale about their own centre).
-        pos = (pos + 0.5) * [(x1 - x0) / cw, (y1 - y0) / ch] - 0.5 + [x0, y0]
-        found[name] = _pad(pos, score / ref, k)
-    return FrameCandidates(*found["head"], *found["feet"], scale, np.array([x0, y0, x1, y1], float))
+    hb = _clip_box(window if head_window is None else head_window, w, h)
+    fb = _clip_box(window if feet_window is None else feet_window, w, h)
+    head = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
+    feet = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
+    union = np.array([min(hb[0], fb[0]), min(hb[1], fb[1]), max(hb[2], fb[2]), max(hb[3], fb[3])], float)
+    return FrameCandidates(*head, *feet, scale, union)
 
 
 # ---------------------------------------------------------------------------------------
@@ -361,7 +427,7 @@ def _unary(score: np.ndarray) -> np.ndarray:
         return np.where(score > 0, np.maximum(0.0, -np.log(np.maximum(score, 1e-12))), np.inf)
 
 
-def _viterbi(pos, unary, sigma, start):
+def _viterbi(pos, unary, sigma, start, blurred=None):
     """Best path through a trellis whose states are tuples of candidate positions.
 
     Parameters
@@ -375,6 +441,9 @@ def _viterbi(pos, unary, sigma, start):
     start : int
         The only state allowed at t = 0 (the set-up frame's marks).  A missing component
         costs its share of ``unary`` (the 'missing' score) and no motion.
+    blurred : ndarray of shape (S,), bool, optional
+        States whose positions are too coarse to measure velocity by (both feet on one
+        merged blob): they keep the velocity they arrive with.
 
     Returns
     -------
@@ -391,6 +460,7 @@ def _viterbi(pos, unary, sigma, start):
     frames.  Carrying them is the usual approximation that keeps the trellis first-order.
     """
     T, S, m, _ = pos.shape
+    keep_v = np.zeros((S, 1, 1), bool) if blurred is None else np.asarray(blurred, bool)[:, None, None]
     D = np.full(S, np.inf)
     D[start] = 0.0
     P = pos[0].copy()                      # (S, m, 2) last real position along the best path
@@ -415,7 +485,7 @@ def _viterbi(pos, unary, sigma, start):
         back[t] = bp
         motion[t] = cost[bp, np.arange(S)]
         miss = np.isnan(X[:, :, 0])[:, :, None]
-        V = np.where(miss, V[bp], (X - P[bp]) / ahead[bp])
+        V = np.where(miss | keep_v, V[bp], (X - P[bp]) / ahead[bp])
         P = np.where(miss, P[bp], X)
         G = np.where(miss[:, :, 0], G[bp] + 1.0, 0.0)
     path = np.zeros(T, np.intp)
@@ -459,13 +529,13 @@ def _feet_states(cands: Sequence[FrameCandidates]):
     return pos, unary, li, ri
 
 
-def _run_both_ways(pos, unary, sigma, frame, start_state):
+def _run_both_ways(pos, unary, sigma, frame, start_state, blurred=None):
     """Viterbi forward and backward from the set-up frame; the path over all T frames."""
     T, m = len(pos), pos.shape[2]
     path, motion = np.zeros(T, np.intp), np.zeros((T, m))
-    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state)
+    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state, blurred)
     if frame > 0:
-        bwd, bmotion = _viterbi(pos[frame::-1], unary[frame::-1], sigma[frame::-1], start_state)
+        bwd, bmotion = _viterbi(pos[frame::-1], unary[frame::-1], sigma[frame::-1], start_state, blurred)
         path[:frame + 1], motion[:frame + 1] = bwd[::-1], bmotion[::-1]
     return path, motion
 
@@ -532,7 +602,7 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
     frame = int(setup["frame"])
     if not 0 <= frame < N:
         raise EngineError(f"set-up frame {frame} is outside the sequence of {N} frames")
-    cands = list(candidates)
+    cands = [dataclasses.replace(c) for c in candidates]  # scores are edited below
     K = max(len(c.head) for c in cands)
     s = cands[frame]
     marks_feet = np.array([setup["l_foot"], setup["r_foot"]], float)
@@ -552,10 +622,17 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
     head_score = np.where(head_lost, 0.0, np.exp(-unary[np.arange(N), path]))
     head_motion = head_motion[:, 0]
 
-    # feet: the set-up pair is (candidate 0 = left mark, candidate 1 = right mark)
+    # feet: the set-up pair is (candidate 0 = left mark, candidate 1 = right mark).  A foot
+    # is not above the head: candidates higher than FEET_BELOW_HEAD * H under the head
+    # (the neck, a hand) are dropped; a foot kicked up to hip height still passes.
+    head_filled = _fill(head, head_lost)
+    for t, c in enumerate(cands):
+        if t != frame:
+            c.feet_score = np.where(c.feet[:, 1] < head_filled[t, 1] + FEET_BELOW_HEAD * c.scale, 0.0, c.feet_score)
     fpos, funary, li, ri = _feet_states(cands)
     start = int(np.flatnonzero((li == 0) & (ri == 1))[0])
-    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start)
+    shared = (li == ri) & (li < K)
+    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start, shared)
     feet = fpos[np.arange(N), fpath]                    # (N, 2, 2)
     feet_lost = np.isnan(feet[:, :, 0])
     fs = np.concatenate([np.stack([c.feet_score for c in cands]), np.zeros((N, 1))], axis=1)
@@ -567,11 +644,12 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
         return np.clip(score, 0, 1) * np.exp(-motion / 8.0)
     c_head = np.where(head_lost, 0.0, conf(head_score, head_motion))
     c_feet = np.where(feet_lost, 0.0, conf(feet_score, feet_motion))
-    confidence = np.minimum(c_head, c_feet.min(axis=1))
+    # One foot hidden (behind the other leg, merged with it) halves the feet's share.
+    confidence = np.minimum(c_head, c_feet.mean(axis=1))
 
     head = _fill(head, head_lost)
     feet = np.stack([_fill(feet[:, j], feet_lost[:, j]) for j in range(2)], axis=1)
-    lost = head_lost | feet_lost.any(axis=1)
+    lost = head_lost | feet_lost.all(axis=1)
     bbox = body_box(head, feet, scale, size)
     return Localisation(head, feet, bbox, confidence, lost, scale, head_lost, feet_lost)
 
@@ -596,12 +674,20 @@ class _Follower:
         self.size = size
         self.recent = deque(maxlen=max(int(round(2 * fps)), 5))  # ~2 s of height measurements
 
-    def window(self):
+    def windows(self):
+        """(head box, feet box) to search next, or (None, None) for the whole frame."""
         if self.misses >= LOST_GRACE:
-            return None
-        box = body_box(self.head[None], self.feet[None], np.array([self.scale]), self.size)[0]
-        pad = 0.25 * self.scale * (1 + self.misses)
-        return box + [-pad, -pad, pad, pad]
+            return None, None
+        H = self.scale
+        pad = 0.1 * H * self.misses  # widen while detections are missing
+        hx, hy = self.head
+        head = (hx - 0.3 * H - pad, hy - 0.3 * H - pad, hx + 0.3 * H + pad, hy + 0.3 * H + pad)
+        # The feet: anywhere below the head within an arm's reach sideways, down to a full
+        # body height under the head even if the last feet estimate is stale.
+        xs = np.r_[self.feet[:, 0], hx]
+        feet = (xs.min() - 0.45 * H - pad, hy + (FEET_BELOW_HEAD - FOOT_RADIUS * 2) * H,
+                xs.max() + 0.45 * H + pad, max(self.feet[:, 1].max(), hy + 0.95 * H) + 0.2 * H + pad)
+        return head, feet
 
     def update(self, c: FrameCandidates) -> None:
         g = self.misses + 1
@@ -613,9 +699,10 @@ class _Follower:
         def cost(score, pos, last, sigma):
             return _unary(score) + np.minimum(((pos - last) ** 2).sum(-1) / sigma ** 2, TAU ** 2)
         uh = cost(c.head_score, c.head, self.head, sh)
-        ul = cost(c.feet_score, c.feet, self.feet[0], sf)
-        ur = cost(c.feet_score, c.feet, self.feet[1], sf)
-        uh, ul, ur = (np.nan_to_num(u, nan=np.inf) for u in (uh, ul, ur))
+        feet_score = np.where(c.feet[:, 1] < self.head[1] + FEET_BELOW_HEAD * self.scale, 0.0, c.feet_score)
+        ul = cost(feet_score, c.feet, self.feet[0], sf)
+        ur = cost(feet_score, c.feet, self.feet[1], sf)
+        uh, ul, ur = (np.where(np.isnan(u), np.inf, u) for u in (uh, ul, ur))
         pair = ul[:, None] + ur[None, :]
         np.fill_diagonal(pair, np.inf)
         # Follow only clear detections (half the set-up response or more, within 2 sigma of
@@ -624,21 +711,20 @@ class _Follower:
         kh = int(np.argmin(uh))
         il, ir = np.unravel_index(int(np.argmin(pair)), pair.shape)
         ok_head = uh[kh] < good_limit and c.head_score[kh] >= FOLLOW_SCORE
-        ok_feet = (pair[il, ir] < 2 * good_limit and min(c.feet_score[il], c.feet_score[ir]) >= FOLLOW_SCORE)
+        ok_feet = (pair[il, ir] < 2 * good_limit and min(feet_score[il], feet_score[ir]) >= FOLLOW_SCORE)
         if ok_head:
             self.head = c.head[kh]
         if ok_feet:
             self.feet = c.feet[[il, ir]]
+        # The feet are searched under the head, so following the head is what matters.
+        self.misses = 0 if ok_head else self.misses + 1
         if ok_head and ok_feet:
-            self.misses = 0
             self.recent.append(np.linalg.norm(self.head - self.feet.mean(0)) / HEAD_TO_FEET)
             # Upright frames give the height; crouches shorten head-to-feet, so take a high
             # quantile of the last ~2 s, and let it move at most 2% a frame (zoom is slow).
             h = float(np.quantile(self.recent, 0.75))
             self.scale = float(np.clip(h, self.scale * 0.98, self.scale * 1.02))
-            self.scale = float(np.clip(self.scale, 0.5 * self.height0, 2.0 * self.height0))
-        else:
-            self.misses += 1
+            self.scale = float(np.clip(self.scale, 0.6 * self.height0, 1.6 * self.height0))
 
 
 def _cache_key(source, setup: dict) -> str:
@@ -717,7 +803,8 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
             c = FrameCandidates.empty(follow.scale)
             follow.misses += 1
         else:
-            c = detect_candidates(image, model, follow.scale, follow.window())
+            hw, fw = follow.windows()
+            c = detect_candidates(image, model, follow.scale, head_window=hw, feet_window=fw)
             follow.update(c)
         cands.append(c)
         if (i + 1) % 10 == 0 or i + 1 == N:

@@ -30,6 +30,10 @@ from .results import STATUS_NAMES, validate
 from .skeleton import J, JOINT_NAMES, ROOT
 
 SOLVERS = ("lsq", "paper", "none")
+CLICK_NOISE = 0.01
+"""Assumed click noise on keyframes (per coordinate) as a fraction of the figure's image
+height: a careful person clicks a joint within about 1% of the body's size (2 px on a
+150-200 px person), which :func:`engine.lift.lift` discounts when bounding the scale."""
 OUTLIER_FRAME_SHARE = 1.0 / 3.0
 """Share of a frame's 2D joints that must be rejected for the frame to count as replaced."""
 STATUS = {name: i for i, name in enumerate(STATUS_NAMES)}
@@ -50,7 +54,7 @@ def _check_inputs(joints_2d, confidence):
     return x2, conf
 
 
-def _key_poses(annotations, keyframes, n, lengths, centre):
+def _key_poses(annotations, keyframes, n, lengths, centre, click_noise):
     """Lift the annotated frames used by either keyframe set; errors name frame and joint."""
     ann_frames = np.asarray(annotations.frames, dtype=np.int64)
     used = []
@@ -68,7 +72,9 @@ def _key_poses(annotations, keyframes, n, lengths, centre):
     rows = np.searchsorted(ann_frames, frames)
     x = np.asarray(annotations.joints, dtype=np.float64)[rows] - centre
     depth = np.asarray(annotations.depth)[rows]
-    joints_3d, s = lift(x, depth, lengths, frames=frames)
+    figure = np.ptp(x[..., 1], axis=1) if len(x) else np.zeros(0)   # head-to-foot extent, px
+    noise = float(click_noise) * np.nan_to_num(figure)
+    joints_3d, s = lift(x, depth, lengths, frames=frames, noise_px=noise)
     return frames, joints_3d, s
 
 
@@ -83,7 +89,7 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                progress=None) -> dict:
+                click_noise=CLICK_NOISE, progress=None) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -103,6 +109,9 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         Largest gap between control points; default each KeyframeSet's ``T``.
     fps : float, optional
         Frame rate (sets the smoothing); default :data:`engine.refine.DEFAULT_FPS`.
+    click_noise : float
+        Keyframe click noise as a fraction of the figure's height (:data:`CLICK_NOISE`);
+        0 for exact annotations (Taylor's exact scale bound).
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
 
@@ -131,7 +140,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     xc = x2 - centre
 
     report(progress, 0, 100, "3D key poses")
-    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre)
+    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre, click_noise)
     report(progress, 5, 100, "interpolating key poses")
     smooth = interpolate(xc, conf, keyframes, key_frames, key_3d, key_s, lengths, T=T)
     report(progress, 15, 100, "interpolating key poses")

@@ -19,13 +19,17 @@ Two solvers:
     is what the paper falls back to.
 
 ``"lsq"``
-    One :func:`scipy.optimize.least_squares` problem over every link's direction (two
-    tangent-plane coordinates about the initial direction, so lengths are exact and there is
-    no gauge freedom), the log-scale and translation of every frame, with residuals: the data
-    term, a second-difference smoothness term on the 3D joints, scale and translation, and a
-    weak prior towards the smooth initial estimate (which carries the key poses' depth
-    ordering and is what frames without 2D fall back to).  Huber loss; an analytic,
-    banded sparse Jacobian.  Solved in overlapping windows so cost grows linearly with N.
+    Robust nonlinear least squares over every link's direction (two tangent-plane coordinates
+    about the initial direction, so lengths are exact and there is no gauge freedom), the
+    log-scale and translation of every frame, with residuals: the data term, a
+    second-difference smoothness term on the 3D joints, scale and translation, and a weak
+    prior towards the smooth initial estimate (which carries the key poses' depth ordering and
+    is what frames without 2D fall back to).  Huber loss on each 2D joint; an analytic, banded
+    sparse Jacobian; Levenberg-Marquardt steps solved by a banded Cholesky factorisation
+    (:func:`scipy.linalg.solveh_banded`).  ``scipy.optimize.least_squares`` was tried first:
+    its only sparse trust-region solver (lsmr) needed 10-50x longer on this ill-conditioned,
+    smoothness-coupled system.  Solved in overlapping windows so cost and memory grow
+    linearly with N.
 
 Smoothness, from principles: human movement has little power above about 6 Hz (D. A. Winter,
 Biomechanics and Motor Control of Human Movement, 4th ed., 2009, section 3.4.4, cut-offs for
@@ -40,12 +44,15 @@ repeated.  Their frames then follow the smooth neighbours (interpolation).
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 from scipy import sparse
-from scipy.optimize import least_squares
+from scipy.linalg import solveh_banded
 from scipy.signal import butter, sosfiltfilt
 
 from . import EngineError
@@ -70,7 +77,7 @@ HUBER_Z = 3.0
 NOISE_FLOOR = 0.002
 """Smallest 2D noise level assumed, as a fraction of the person's image height: real data is
 never cleaner than about a pixel, and a zero estimate would make every residual an outlier."""
-WINDOW = 240
+WINDOW = 300
 """lsq: frames per solved window; overlap of WINDOW // 4 on each side is re-solved."""
 
 _ANCESTOR = np.zeros((J, L), bool)
@@ -417,18 +424,119 @@ class _Problem:
         return jac
 
 
-def _solve_window(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref, max_nfev):
+_BLAS_LIBS = None
+
+
+def _blas_set_threads_functions():
+    """``openblas_set_num_threads_local`` of the OpenBLAS builds scipy/numpy ship, if any."""
+    global _BLAS_LIBS
+    if _BLAS_LIBS is None:
+        import numpy
+        import scipy
+        found = []
+        for pkg in (scipy, numpy):
+            libs = Path(pkg.__file__).resolve().parent.parent / f"{pkg.__name__}.libs"
+            for path in sorted(libs.glob("*openblas*")) if libs.is_dir() else []:
+                try:
+                    fn = ctypes.CDLL(str(path)).openblas_set_num_threads_local
+                except (OSError, AttributeError):
+                    continue
+                fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_int]
+                found.append(fn)
+        _BLAS_LIBS = found
+    return _BLAS_LIBS
+
+
+@contextlib.contextmanager
+def _single_threaded_blas():
+    """Run LAPACK on one thread (this thread only), restoring the setting afterwards.
+
+    The banded factorisations here are small (a band of ~80); OpenBLAS splits their blocks
+    over threads, and on a busy machine the threads' synchronisation made each solve ~100x
+    slower (3.5 s instead of 0.04 s measured on the 2-core build machine).  Without an
+    OpenBLAS that exposes the call (another BLAS, another platform) nothing changes.
+    """
+    fns = _blas_set_threads_functions()
+    old = [fn(1) for fn in fns]
+    try:
+        yield
+    finally:
+        for fn, n in zip(fns, old):
+            fn(n)
+
+
+def _robust_cost(r, n_data):
+    """Huber on each 2D joint's residual (data rows, pairs), squares elsewhere."""
+    rd = np.hypot(r[:n_data:2], r[1:n_data:2])
+    c = HUBER_Z
+    data = np.where(rd <= c, rd ** 2, 2 * c * rd - c ** 2).sum()
+    return data + np.sum(r[n_data:] ** 2)
+
+
+def _levenberg_marquardt(prob, max_iter, tol=1e-5):
+    """Minimise the robust cost of ``prob`` from zero: Levenberg-Marquardt with IRLS (Huber).
+
+    Each step solves the damped normal equations by a banded Cholesky factorisation
+    (:func:`scipy.linalg.solveh_banded`): variables are stored frame by frame and every
+    residual touches at most three consecutive frames, so the system is banded and the solve
+    is linear in the window length, where an iterative solver (least_squares' lsmr) needs
+    hundreds of products per step on this ill-conditioned (smoothness-coupled) system.
+    """
+    n_data = prob.n * J * 2
+    theta = np.zeros(prob.n * prob.NV)
+    r = prob.residuals(theta)
+    cost = _robust_cost(r, n_data)
+    mu = 1e-6
+    it = 0
+    for it in range(1, max_iter + 1):
+        jac = prob.jacobian(theta)
+        rd = np.hypot(r[:n_data:2], r[1:n_data:2])
+        sw = np.ones(len(r))
+        sw[:n_data] = np.repeat(np.sqrt(np.minimum(1.0, HUBER_Z / np.maximum(rd, 1e-12))), 2)
+        jac.data *= np.repeat(sw, np.diff(jac.indptr))      # rows scaled by sqrt(IRLS weight)
+        A = (jac.T @ jac).tocoo()
+        g = jac.T @ (sw * r)
+        # Frame-major variables make A banded: store its upper band for LAPACK's Cholesky.
+        up = A.row <= A.col
+        u = int((A.col[up] - A.row[up]).max())
+        band = np.zeros((u + 1, A.shape[0]))
+        band[u + A.row[up] - A.col[up], A.col[up]] = A.data[up]
+        diag = band[u].copy()
+        improved = False
+        while mu < 1e10:
+            damped = band.copy()
+            damped[u] += mu * (diag + 1e-9)
+            try:
+                with _single_threaded_blas():
+                    step = solveh_banded(damped, -g, check_finite=False)
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            r_new = prob.residuals(theta + step)
+            c_new = _robust_cost(r_new, n_data)
+            if np.isfinite(c_new) and c_new < cost:
+                improved = True
+                break
+            mu *= 10.0
+        if not improved:
+            break
+        theta = theta + step
+        done = cost - c_new < tol * cost
+        r, cost, mu = r_new, c_new, max(mu / 30.0, 1e-12)
+        if done:
+            break
+    return theta, it
+
+
+def _solve_window(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref, max_iter):
     prob = _Problem(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref)
-    theta0 = np.zeros(prob.n * prob.NV)
-    sol = least_squares(prob.residuals, theta0, jac=prob.jacobian, method="trf", tr_solver="lsmr",
-                        loss="huber", f_scale=HUBER_Z, x_scale="jac", max_nfev=max_nfev,
-                        xtol=1e-6, ftol=1e-6, gtol=1e-8)
-    P, s, off = prob.pose(sol.x)
-    return P, s, off, sol.nfev
+    theta, iters = _levenberg_marquardt(prob, max_iter)
+    P, s, off = prob.pose(theta)
+    return P, s, off, iters
 
 
 def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PRIOR_WEIGHT,
-              sigma_px=None, window=WINDOW, max_nfev=30, start=None, progress=None):
+              sigma_px=None, window=WINDOW, max_iter=20, start=None, progress=None):
     """Least-squares fit of the skeleton to the 2D joints (module docstring).
 
     Parameters
@@ -444,10 +552,11 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     sigma_px : float, optional
         2D noise level; default :func:`noise_level`.
     window : int
-        Frames per least-squares problem; windows overlap by a quarter on each side and only
-        their centres are kept, so the seams see both neighbours.
-    max_nfev : int
-        Iteration cap per window.
+        Frames per least-squares problem; each is solved with at least 1 s (or an eighth of
+        a window) of its neighbours on both sides and only its centre is kept, so the seams
+        see both neighbours.
+    max_iter : int
+        Levenberg-Marquardt iteration cap per window.
     start : ndarray of shape (N, J, 3), optional
         Where to start the search (default ``initial``); the prior stays ``initial``.
     progress : callable, optional
@@ -458,7 +567,7 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         Pelvis ``z = 0``, ``pixel = scale * (x, y)``.
     scale : ndarray of shape (N,)
     info : dict
-        ``sigma_px``, ``nfev``.
+        ``sigma_px``, ``iterations`` (summed over windows).
     """
     x3, x2, conf = _check(initial, joints_2d, confidence)
     lengths = check_lengths(lengths)
@@ -476,7 +585,7 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     ws = smoothness_weight(fps)
 
     core = max(8, int(window))
-    pad = core // 4
+    pad = max(int(np.ceil(fps)), core // 8)   # >= 1 s: far beyond the smoother's reach
     P = np.empty((n, J, 3))
     scale = np.empty(n)
     off = np.empty((n, 2))
@@ -490,13 +599,13 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         if a > 0:
             d_init[:a - lo] = link_directions(P[lo:a])
         Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
-                                        conf[lo:hi], lengths, ws, prior_weight, sigma, s_ref, max_nfev)
+                                        conf[lo:hi], lengths, ws, prior_weight, sigma, s_ref, max_iter)
         P[a:b], scale[a:b], off[a:b] = Pw[a - lo:b - lo], sw_[a - lo:b - lo], ow[a - lo:b - lo]
         nfev += nf
         report(progress, i + 1, len(starts), "refining (lsq)")
     joints = P.copy()
     joints[..., :2] += (off / scale[:, None])[:, None, :]
-    return joints, scale, {"sigma_px": sigma, "nfev": nfev}
+    return joints, scale, {"sigma_px": sigma, "iterations": nfev}
 
 
 def reprojection_outliers(joints_3d, scale, joints_2d, confidence, sigma_px) -> np.ndarray:
@@ -545,13 +654,13 @@ def refine(initial, joints_2d, confidence, lengths, solver="lsq", fps=None, prog
         joints, scale, iters = solve_paper(x3, x2, use, lengths, fps=fps, progress=progress)
     else:
         joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma, progress=progress)
-        iters = info["nfev"]
+        iters = info["iterations"]
         more = reprojection_outliers(joints, scale, x2, use, sigma)
         if more.any():
             outlier |= more
             use = np.where(outlier, 0.0, conf)
             joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma,
                                             start=joints, progress=progress)
-            iters += info["nfev"]
+            iters += info["iterations"]
     return {"joints_3d": joints, "scale": scale, "outlier": outlier, "sigma_px": sigma,
             "seconds": time.perf_counter() - t0, "iterations": iters}

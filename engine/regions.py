@@ -39,8 +39,13 @@ MIN_CORE_SHARE = 0.03
 """...and it covers at least this share of the core (ignore stray colours)."""
 RADIUS_SIGMAS = 3.0
 """A pixel joins a region only within this many RMS training distances of its centre."""
+MIN_PART = 0.04
+"""Components smaller than this fraction of d squared (a few pixels of noise) are dropped;
+the smallest real region, a shoe or a hand, is about 0.08 x 0.05 d."""
 MIN_RADIUS, MAX_RADIUS = 6.0, 30.0  # Lab units (Delta E); 6 ~ a plainly visible difference
 _MAX_SAMPLES = 20000
+_LUT_BITS = 6
+_LUT_SHIFT = 8 - _LUT_BITS
 
 
 @dataclass
@@ -68,6 +73,28 @@ class RegionModel:
     @property
     def n_regions(self) -> int:
         return int(self.centres.shape[0])
+
+    def lut(self) -> np.ndarray:
+        """(2**(3*_LUT_BITS),) int8 region of every quantised BGR colour, -1 for none.
+
+        Labelling is a table look-up: nearest centre (subject or background) in Lab, kept when
+        a subject centre within its radius.  Quantising to 6 bits per channel moves a colour by
+        at most ~1.5 Delta E, well inside :data:`MIN_RADIUS`.
+        """
+        if getattr(self, "_lut", None) is None:
+            levels = (np.arange(1 << _LUT_BITS, dtype=np.uint16) << _LUT_SHIFT) + (1 << _LUT_SHIFT) // 2
+            b, g, r = np.meshgrid(levels, levels, levels, indexing="ij")
+            bgr = np.stack([b, g, r], axis=-1).reshape(-1, 1, 3).astype(np.uint8)
+            lab = to_lab(bgr).reshape(-1, 3)
+            allc = np.vstack([self.centres, self.background])
+            # Squared distances to every centre via |x|^2 - 2 x.c + |c|^2 (one small GEMM).
+            d2 = (lab * lab).sum(1)[:, None] - 2.0 * lab @ allc.T + (allc * allc).sum(1)[None, :]
+            best = np.argmin(d2, axis=1)
+            R = self.n_regions
+            ok = best < R
+            ok[ok] = d2[ok, best[ok]] <= self.radius[best[ok]] ** 2
+            self._lut = np.where(ok, best, -1).astype(np.int8)
+        return self._lut
 
     def to_arrays(self) -> dict:
         return {"region_centres": self.centres, "region_radius": self.radius,
@@ -236,13 +263,30 @@ def learn_regions(image: np.ndarray, setup: dict, n_clusters: int = N_CLUSTERS, 
     if not subject.any():
         raise EngineError("set-up frame: no colour is distinctly more common on the subject than in the "
                           "background; check the set-up marks")
-    # Membership radius from each cluster's own spread (its RMS distance to the centre).
-    dist = np.linalg.norm(data - centres[lab_idx], axis=1)
-    rms = np.sqrt(np.bincount(lab_idx, dist ** 2, minlength=k) / np.maximum(np.bincount(lab_idx, minlength=k), 1))
-    radius = np.clip(RADIUS_SIGMAS * rms, MIN_RADIUS, MAX_RADIUS)
+    # k-means splits one smoothly shaded colour into several clusters; subject clusters closer
+    # than their own spread are one region (else the pixels of one shirt alternate labels).
+    for _ in range(k):
+        dist = np.linalg.norm(data - centres[lab_idx], axis=1)
+        rms = np.sqrt(np.bincount(lab_idx, dist ** 2, minlength=k) / np.maximum(np.bincount(lab_idx, minlength=k), 1))
+        radius = np.clip(RADIUS_SIGMAS * rms, MIN_RADIUS, MAX_RADIUS)
+        subj = np.flatnonzero(subject)
+        gap = np.linalg.norm(centres[subj, None] - centres[None, subj], axis=2)
+        reach = np.maximum(radius[subj, None], radius[None, subj])
+        np.fill_diagonal(gap, np.inf)
+        a, b = np.unravel_index(np.argmin(gap - reach), gap.shape)
+        if gap[a, b] >= reach[a, b]:
+            break
+        keep, drop = subj[a], subj[b]
+        lab_idx[lab_idx == drop] = keep
+        subject[drop] = False
+        centres[keep] = data[lab_idx == keep].mean(axis=0)
+        centres[drop] = np.inf  # no longer a centre
+    core_idx = lab_idx[:len(core_px)]
+    p_core = np.bincount(core_idx, minlength=k) / max(len(core_idx), 1)
+    alive = np.isfinite(centres).all(axis=1)
     order = np.flatnonzero(subject)[np.argsort(-p_core[subject], kind="stable")]  # biggest region = label 0
     return RegionModel(centres=centres[order].astype(np.float32), radius=radius[order].astype(np.float32),
-                       background=centres[~subject].astype(np.float32),
+                       background=centres[~subject & alive].astype(np.float32),
                        share=p_core[order].astype(np.float32), warnings=warnings)
 
 
@@ -269,19 +313,18 @@ def label_regions(image: np.ndarray, model: RegionModel, head, feet):
     x0, y0, x1, y1 = subject_box(head, feet, (W, H))
     if x1 - x0 < 2 or y1 - y0 < 2:
         return np.full((0, 0), -1, np.int8), (int(x0), int(y0))
-    lab = to_lab(image[y0:y1, x0:x1]).reshape(-1, 3)
-    allc = np.vstack([model.centres, model.background])
-    # Squared distances to every centre via |x|^2 - 2 x.c + |c|^2 (one small GEMM).
-    d2 = (lab * lab).sum(1)[:, None] - 2.0 * lab @ allc.T + (allc * allc).sum(1)[None, :]
-    best = np.argmin(d2, axis=1)
+    crop = image[y0:y1, x0:x1] >> _LUT_SHIFT
+    index = (crop[..., 0].astype(np.int32) << 2 * _LUT_BITS) | (crop[..., 1].astype(np.int32) << _LUT_BITS) | crop[..., 2]
+    labels = model.lut()[index]
     R = model.n_regions
-    ok = best < R
-    ok[ok] = d2[ok, best[ok]] <= model.radius[best[ok]] ** 2
-    labels = np.where(ok, best, -1).astype(np.int8).reshape(y1 - y0, x1 - x0)
     # Small cleanup at the person's scale: remove specks and fill pinholes narrower than ~1% of d.
     d = head_feet_distance(head, feet)
     ksize = max(3, int(round(0.012 * d)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (ksize, ksize))
+    min_area = (MIN_PART * d) ** 2
+    # Box sides inside the image: the subject lies well within them (the box has margins),
+    # so a component reaching one is background of the subject's colour (a court line, a wall).
+    inner = (x0 > 0, y0 > 0, x1 < W, y1 < H)
     out = np.full_like(labels, -1)
     for r in range(R):
         m = (labels == r).astype(np.uint8)
@@ -289,5 +332,11 @@ def label_regions(image: np.ndarray, model: RegionModel, head, feet):
             continue
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel)
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel)
-        out[(m > 0) & (out < 0)] = r
+        n, comp, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        left, top, w, h, area = (stats[:, k] for k in range(5))
+        touches = ((inner[0] & (left == 0)) | (inner[1] & (top == 0)) |
+                   (inner[2] & (left + w == m.shape[1])) | (inner[3] & (top + h == m.shape[0])))
+        keep = (area >= min_area) & ~touches
+        keep[0] = False  # component 0 is the outside of the mask
+        out[keep[comp] & (out < 0)] = r
     return out, (int(x0), int(y0))

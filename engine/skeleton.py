@@ -53,21 +53,28 @@ SYMMETRIC_LINKS = tuple((LINK_INDEX[a.replace("r_", "l_")], LINK_INDEX[a])
                         for a in LINK_NAMES if "r_" in a)
 """(left, right) link index pairs."""
 
-# Segment lengths as fractions of standing height H, from Drillis & Contini's
-# anthropometric proportions as tabulated in D. A. Winter, "Biomechanics and Motor
-# Control of Human Movement", 4th ed., Wiley 2009, Fig. 4.1: shoulder height 0.818H,
-# hip (greater trochanter) 0.530H, knee 0.285H, ankle 0.039H, chin 0.870H, eye 0.936H,
-# shoulder width 0.259H, hip width 0.191H, upper arm 0.186H, forearm 0.146H.
-# The spine is hip height to shoulder height; head centre sits near eye height.
+# Link lengths between joint centres, as fractions of standing height H.
+# Limbs and trunk: P. de Leva, "Adjustments to Zatsiorsky-Seluyanov's segment inertia
+# parameters", J. Biomech. 29(9):1223-1230, 1996, Table 1 (males, stature 1741 mm):
+# upper arm 281.7 mm, forearm 268.9 mm, thigh 422.2 mm, shank 434.0 mm, trunk from the
+# suprasternale to the mid-hip-joint-centre point 531.9 mm.
+# Head centre and shoulder width: Drillis & Contini's proportions in D. A. Winter,
+# "Biomechanics and Motor Control of Human Movement", 4th ed., 2009, Fig. 4.1: shoulder
+# height 0.818H, eye height 0.936H (the head's centre sits near eye level), biacromial
+# width 0.259H.
+# Hip joint centres: Harrington et al., J. Biomech. 40:595-602, 2007, put each 0.33 PW +
+# 7.3 mm from the midline (PW the inter-ASIS width, about 0.23 m in adults of 1.74 m),
+# so 0.085 m = 0.049H.  Winter's "hip width" (0.191H) is the body's breadth, not the
+# distance between joint centres, and would double it.
 _FRACTION_OF_HEIGHT = {
-    "pelvis-neck": 0.818 - 0.530,
+    "pelvis-neck": 531.9 / 1741,
     "neck-head": 0.936 - 0.818,
     "neck-r_shoulder": 0.259 / 2, "neck-l_shoulder": 0.259 / 2,
-    "r_shoulder-r_elbow": 0.186, "l_shoulder-l_elbow": 0.186,
-    "r_elbow-r_wrist": 0.146, "l_elbow-l_wrist": 0.146,
-    "pelvis-r_hip": 0.191 / 2, "pelvis-l_hip": 0.191 / 2,
-    "r_hip-r_knee": 0.530 - 0.285, "l_hip-l_knee": 0.530 - 0.285,
-    "r_knee-r_ankle": 0.285 - 0.039, "l_knee-l_ankle": 0.285 - 0.039,
+    "r_shoulder-r_elbow": 281.7 / 1741, "l_shoulder-l_elbow": 281.7 / 1741,
+    "r_elbow-r_wrist": 268.9 / 1741, "l_elbow-l_wrist": 268.9 / 1741,
+    "pelvis-r_hip": 0.049, "pelvis-l_hip": 0.049,
+    "r_hip-r_knee": 422.2 / 1741, "l_hip-l_knee": 422.2 / 1741,
+    "r_knee-r_ankle": 434.0 / 1741, "l_knee-l_ankle": 434.0 / 1741,
 }
 DEFAULT_HEIGHT_M = 1.70
 

@@ -53,6 +53,12 @@ OTHER_LINK_WEIGHT = 0.25
 OTHER_PART_WEIGHT = 0.25
 """Weight of an edge element of the other body part (its pose comes from another keyframe)."""
 ICP_ITERATIONS = 4
+VOTE_REACH = 0.16
+"""Largest shift the consensus vote considers (twice the correspondence reach); 0 = start
+from the weighted median of nearest correspondences instead."""
+VOTE_CELL = 0.01
+"""Vote accumulator cell."""
+VOTE_NEIGHBOURS = 24
 PATCH = 0.035
 """Half-size of the appearance patch around a joint."""
 SEARCH = 0.035
@@ -310,6 +316,69 @@ class FrameEdgels:
         return np.where(ok.any(axis=1), safe[np.arange(n), first], -1)
 
 
+    def candidates(self, points, tangents, labels, max_distance: float, k: int):
+        """Up to ``k`` compatible frame edge elements per query (same label, within 45 degrees
+        and ``max_distance``), nearest first.
+
+        Returns
+        -------
+        index : ndarray of shape (P, k), int
+            -1 where there are fewer candidates.
+        """
+        n = points.shape[0]
+        if self.tree is None or n == 0:
+            return np.full((n, k), -1, np.int64)
+        q = np.column_stack([points, np.asarray(labels, float) * _LABEL_GAP])
+        kk = min(k, self.points.shape[0])
+        dist, idx = self.tree.query(q, k=kk, distance_upper_bound=max_distance)
+        dist, idx = dist.reshape(n, kk), idx.reshape(n, kk)
+        found = np.isfinite(dist)
+        safe = np.where(found, idx, 0)
+        ok = found & (np.einsum("pkc,pc->pk", self.tangents[safe], tangents) >= _COS_MAX_ANGLE)
+        out = np.full((n, k), -1, np.int64)
+        out[:, :kk] = np.where(ok, safe, -1)
+        return out
+
+
+def _vote_shift(frame: FrameEdgels, q, tan, lab, w, g, n: int, reach: float, height: float) -> np.ndarray:
+    """Consensus translation per joint: the peak of the weighted votes of all compatible
+    correspondences within ``reach`` (a Hough accumulator of displacements).
+
+    An edge element votes along the whole stretch of compatible frame boundary near it, so a
+    straight edge votes a line of shifts; lines of differently oriented edges cross at the
+    joint's true shift.  A broad prior (sigma ``reach / 2``) prefers the smaller of equal peaks.
+
+    Returns
+    -------
+    ndarray of shape (n, 2)
+    """
+    from scipy.ndimage import gaussian_filter
+
+    idx = frame.candidates(q, tan, lab, reach, VOTE_NEIGHBOURS)
+    ok = idx >= 0
+    shift = np.zeros((n, 2))
+    if not ok.any():
+        return shift
+    cell = max(VOTE_CELL * height, 0.75)
+    half = int(np.ceil(reach / cell))
+    size = 2 * half + 1
+    p_rows, p_cols = np.nonzero(ok)
+    d = frame.points[idx[p_rows, p_cols]] - q[p_rows]
+    cnt = ok.sum(axis=1)
+    vote = (w / np.maximum(cnt, 1))[p_rows]            # each element casts one vote in total
+    ij = np.clip(np.rint(d / cell).astype(np.int64) + half, 0, size - 1)
+    flat = (g[p_rows] * size + ij[:, 1]) * size + ij[:, 0]
+    acc = np.bincount(flat, weights=vote, minlength=n * size * size).reshape(n, size, size)
+    acc = gaussian_filter(acc, sigma=(0, 1.0, 1.0), mode="constant")
+    r = (np.arange(size) - half) * cell
+    acc *= np.exp(-0.5 * (r[None, :, None] ** 2 + r[None, None, :] ** 2) / (0.5 * reach) ** 2)
+    best = acc.reshape(n, -1).argmax(axis=1)
+    by, bx = np.divmod(best, size)
+    has = acc.reshape(n, -1).max(axis=1) > 0
+    shift[has] = np.column_stack([r[bx], r[by]])[has]
+    return shift
+
+
 def _weighted_median(values: np.ndarray, weights: np.ndarray, groups: np.ndarray, n: int) -> np.ndarray:
     """Weighted median of ``values (P,)`` within each of ``n`` groups; 0 for empty groups."""
     out = np.zeros(n)
@@ -390,8 +459,11 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
         gi, wi = g[ok], w0[ok]
         d = frame.points[idx[ok]] - q[ok]                                  # (P', 2)
         if it == 0:
-            shift = shift + np.column_stack([_weighted_median(d[:, 0], wi, gi, n),
-                                             _weighted_median(d[:, 1], wi, gi, n)])
+            if VOTE_REACH > 0:
+                shift = _vote_shift(frame, pts, tan, lab, w0, g, n, VOTE_REACH * height, height)
+            else:
+                shift = shift + np.column_stack([_weighted_median(d[:, 0], wi, gi, n),
+                                                 _weighted_median(d[:, 1], wi, gi, n)])
             continue
         nrm = frame.tangents[idx[ok]][:, ::-1] * np.array([-1.0, 1.0])     # unit normals
         r = (nrm * d).sum(1)
@@ -859,3 +931,89 @@ def propose_arrays(frame: int, source, head, feet, D_upper, D_lower, annotations
     joints, conf = transfer_frame(chosen[0], chosen[1], image, edgels_of(frame, image),
                                   head[frame], feet[frame], method=method)
     return joints, conf
+
+
+# ----------------------------------------------------------------------------- stage entries
+def _from_analysis(analysis, source):
+    """Localisation, 'missing' frames and an edge-element getter from an :class:`engine.analyse.Analysis`."""
+    n = len(source)
+    if int(analysis.n_frames) != n:
+        raise EngineError(f"the analysis covers {analysis.n_frames} frames, the video has {n}")
+    loc = analysis.localisation
+    # Flagged frames (decode failure, subject lost, no subject colour) have no edge elements
+    # and an unreliable head/feet: their joints are missing.
+    missing = np.asarray(analysis.flags) != 0
+    return np.asarray(loc.head, float), np.asarray(loc.feet, float), missing, \
+        (lambda i, image: analysis.frame_edgels(i))
+
+
+def transfer(source, analysis, annotations, progress=None, method: str = "full"):
+    """2D joints on every frame from the annotated keyframes (paper section 5).
+
+    Parameters
+    ----------
+    source : FrameSource
+        The analysed video; read once in order (and each annotated keyframe once before).
+    analysis : engine.analyse.Analysis
+        Localisation, ``upper``/``lower`` keyframe sets, per-frame edge elements, flags.
+    annotations : engine.annotations.Annotations
+        Joints of the keyframes (all 15 joints per keyframe; unmarked joints are NaN).
+    progress : callable, optional
+        ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
+    method : {"copy", "transfer", "full"}
+        ``"full"`` is the method; the others stop early (to measure what each step adds).
+
+    Returns
+    -------
+    joints_2d : ndarray of shape (N, J, 2)
+        Pixels (x, y).  NaN exactly where ``confidence`` is 0: the joint is missing because
+        its keyframe lacks an annotation of it (or it was marked outside the image), the
+        keyframe is not annotated at all, the joint lands outside the frame, or the frame is
+        flagged by the analysis (undecodable, subject lost, no subject colour).
+    confidence : ndarray of shape (N, J)
+        In [0, 1]; see :func:`joint_confidence`.
+
+    Raises
+    ------
+    EngineError
+        The analysis is of another video, annotations are for another image size, or none of
+        the keyframes is annotated (the message lists them).
+    """
+    head, feet, missing, edgels_of = _from_analysis(analysis, source)
+    return transfer_arrays(source, head, feet, missing, analysis.upper, analysis.lower, annotations,
+                           edgels_of, method=method, progress=progress)
+
+
+def propose(frame: int, source, analysis, annotations):
+    """Joints for a new keyframe, transferred from the most similar annotated keyframe.
+
+    The upper-body joints come from the annotated keyframe nearest to ``frame`` in the
+    upper-body distance matrix D, the lower-body joints from the nearest in the lower-body D;
+    the transfer is the one of :func:`transfer`.
+
+    Parameters
+    ----------
+    frame : int
+    source : FrameSource
+    analysis : engine.analyse.Analysis
+    annotations : engine.annotations.Annotations
+        The keyframes annotated so far (``frame`` itself is ignored if present).
+
+    Returns
+    -------
+    joints : ndarray of shape (J, 2)
+        NaN where nothing could be proposed (confidence 0).
+    confidence : ndarray of shape (J,)
+
+    Raises
+    ------
+    EngineError
+        Frame outside the video, undecodable, not localised or flagged, or nothing annotated yet.
+    """
+    head, feet, missing, edgels_of = _from_analysis(analysis, source)
+    frame = int(frame)
+    if 0 <= frame < len(source) and missing[frame]:
+        reasons = ", ".join(analysis.flagged().get(frame, ["flagged"]))
+        raise EngineError(f"frame {frame}: cannot propose joints ({reasons.replace('_', ' ')}); mark them by hand")
+    return propose_arrays(frame, source, head, feet, analysis.matrices["upper"]["D"],
+                          analysis.matrices["lower"]["D"], annotations, edgels_of)

@@ -116,7 +116,8 @@ def resolve_options(argv) -> tuple[dict, Path, bool]:
             raise SceneError("--from-json takes every option from the file; give only --out "
                              f"(and --no-render), not {', '.join(sorted(given) or ['--bvh'])}")
         opts = dict(saved["options"])
-        opts["bvh"] = saved["bvh"]["path"]
+        # a relative path in scene.json is relative to the repository root
+        opts["bvh"] = str(ROOT / saved["bvh"]["path"])
         opts["bvh_sha1"] = saved["bvh"]["sha1"]
     else:
         if not args.bvh:
@@ -174,17 +175,22 @@ def quiet():
 
 
 def _import_bvh(bpy, path: Path):
+    """Blender's bundled importer, called as its operator would (metres, Z up), but
+    directly so a failure is one exception rather than an operator traceback on stderr."""
     import addon_utils
+    from bpy_extras.io_utils import axis_conversion
     with quiet():
         addon_utils.enable("io_anim_bvh", default_set=True)
+        from io_anim_bvh import import_bvh
         before = set(bpy.data.objects)
         try:
-            bpy.ops.import_anim.bvh(filepath=str(path), global_scale=0.01, axis_up="Y",
-                                    axis_forward="-Z", rotate_mode="NATIVE", frame_start=1,
-                                    use_fps_scale=False, update_scene_fps=False,
-                                    update_scene_duration=False)
+            import_bvh.load(bpy.context, str(path), global_scale=0.01, rotate_mode="NATIVE",
+                            frame_start=1, use_fps_scale=False, update_scene_fps=False,
+                            update_scene_duration=False, report=lambda *a: None,
+                            global_matrix=axis_conversion(from_forward="-Z", from_up="Y").to_4x4())
         except Exception as exc:    # the importer raises bare Exceptions on bad files
-            raise SceneError(f"Blender's BVH importer failed on {path}: {exc}") from None
+            raise SceneError(f"Blender's BVH importer failed on {path}: "
+                             f"{type(exc).__name__}: {exc}") from None
     arms = [o for o in bpy.data.objects if o not in before and o.type == "ARMATURE"]
     if len(arms) != 1:
         raise SceneError(f"Blender's BVH importer made no armature from {path}")
@@ -192,7 +198,7 @@ def _import_bvh(bpy, path: Path):
 
 
 def _set_render(bpy, scene, opts, w, h, bvh_fps):
-    from scenes.mannequin import COLOURS, srgb_to_linear
+    from scenes.palette import COLOURS, srgb_to_linear
     r = scene.render
     r.resolution_x, r.resolution_y, r.resolution_percentage = w, h, 100
     r.pixel_aspect_x = r.pixel_aspect_y = 1.0
@@ -256,11 +262,15 @@ def _add_camera(bpy, scene, name, loc, quat, f_px, times, w):
     return obj
 
 
-def _camera_truth(obj, dg, w, h):
+def _check_camera(obj, dg, w, h, K, R, t, i):
+    """The camera Blender renders with is the truth's, up to float32 (else a bug here)."""
     ev = obj.evaluated_get(dg)
-    R, t = cameras.from_blender(np.array(ev.matrix_world)[None])
-    K = cameras.intrinsics(np.array([ev.data.lens / SENSOR_WIDTH_MM * w]), w, h)
-    return K[0], R[0], t[0]
+    Rb, tb = cameras.from_blender(np.array(ev.matrix_world)[None])
+    fb = ev.data.lens / SENSOR_WIDTH_MM * w
+    if (np.abs(Rb[0] - R).max() > 1e-5 or np.abs(tb[0] - t).max() > 1e-4 * (1 + np.abs(t).max())
+            or abs(fb - K[0, 0]) > 1e-5 * K[0, 0]):
+        raise SceneError(f"internal: Blender's camera {obj.name} at output frame {i} is not "
+                         "the one recorded in the truth")
 
 
 def _set_frame(scene, fb):
@@ -370,19 +380,24 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         obj.data.vertices.foreach_get("co", v)
         local_verts.append(np.c_[v.reshape(-1, 3), np.ones(len(v) // 3)])
 
-    # Pass 1: where the player is, which way they face, how low the body gets.
+    # Pass 1 over every BVH frame (so any --fps or --frames sees the same world): which
+    # way the player faces, where they stand, how low the body gets.
     dg = bpy.context.evaluated_depsgraph_get()
-    pelvis, lateral, lowest = np.zeros((n, 3)), np.zeros((n, 3)), np.inf
-    eye = np.eye(4)
-    for i, fb in enumerate(blender_frames):
-        _set_frame(scene, fb)
+
+    def hips(world):
         arm_ev = arm.evaluated_get(dg)
-        lh = _points(arm_ev, man.joint_spec["l_hip"], eye)
-        rh = _points(arm_ev, man.joint_spec["r_hip"], eye)
+        return (_points(arm_ev, man.joint_spec["l_hip"], world),
+                _points(arm_ev, man.joint_spec["r_hip"], world))
+
+    n_clip = info.frames - 1
+    pelvis, lateral, lowest = np.zeros((n_clip, 3)), np.zeros((n_clip, 3)), np.inf
+    for i in range(n_clip):
+        scene.frame_set(2 + i)
+        lh, rh = hips(np.eye(4))
         pelvis[i], lateral[i] = 0.5 * (lh + rh), lh - rh
         for obj, v in zip(body, local_verts):
             lowest = min(lowest, float((np.array(obj.evaluated_get(dg).matrix_world) @ v.T)[2].min()))
-        report(progress, i + 1, n, "scene: sampling motion")
+        report(progress, i + 1, n_clip, "scene: sampling the clip")
     fwd = np.cross(lateral, [0.0, 0.0, 1.0])
     fwd = (fwd[:, :2] / np.linalg.norm(fwd[:, :2], axis=1, keepdims=True)).mean(axis=0)
     # Normalise the world: the player faces +y on average, stands round the origin, the
@@ -394,24 +409,31 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
     centre = (M[:3, :3] @ pelvis.mean(axis=0))
     M[:3, 3] = [-centre[0], -centre[1], -lowest]
     arm.matrix_world = Matrix(M.tolist())      # mathutils.Matrix takes rows
+    # The pelvis track of the output frames, for the camera operators.
+    pelvis_w = np.zeros((n, 3))
+    for i, fb in enumerate(blender_frames):
+        _set_frame(scene, fb)
+        pelvis_w[i] = np.mean(hips(M), axis=0)
     mannequin.build_court(coll, mats)
-    pelvis_w = pelvis @ M[:3, :3].T + M[:3, 3]
     forward = np.array([0.0, 1.0, 0.0])
 
     # Cameras, keyframed at the output times so motion blur sees them move.
-    R, t, f = cameras.broadcast_rig(pelvis_w, forward, man.height, out_times, fps, h,
-                                    opts["seed"], static=opts["camera"] == "static")
-    loc, quat = cameras.to_blender(R, t)
-    cam_main = _add_camera(bpy, scene, "kp_main", loc, quat, f, blender_frames, w)
-    R, t, f = cameras.reference_rig(pelvis_w, forward, man.height, fps, h)
-    loc, quat = cameras.to_blender(R, t)
-    cam_ref = _add_camera(bpy, scene, "kp_reference", loc, quat, f, blender_frames, w)
+    # The truth keeps these exact (float64) cameras; each frame checks that Blender's
+    # evaluated camera (float32) is the same one.
+    rigs = (cameras.broadcast_rig(pelvis_w, forward, man.height, out_times, fps, h,
+                                  opts["seed"], static=opts["camera"] == "static"),
+            cameras.reference_rig(pelvis_w, forward, man.height, fps, h))
+    cams = [_add_camera(bpy, scene, name, *cameras.to_blender(R, t), f, blender_frames, w)
+            for name, (R, t, f) in zip(("kp_main", "kp_reference"), rigs)]
+    cam_main, cam_ref = cams
     _set_render(bpy, scene, opts, w, h, info.fps)
     scene.frame_start, scene.frame_end = int(blender_frames[0]), int(np.ceil(blender_frames[-1]))
 
     J = skeleton.J
     T = {k: np.zeros((n, J, 3)) for k in ("joints_world",)}
-    Ks, Rs, ts = (np.zeros((2, n, 3, 3)), np.zeros((2, n, 3, 3)), np.zeros((2, n, 3)))
+    Ks = np.stack([cameras.intrinsics(f, w, h) for _, _, f in rigs])
+    Rs = np.stack([R for R, _, _ in rigs])
+    ts = np.stack([t for _, t, _ in rigs])
     feet_w = np.zeros((n, 2, 3))
     visible = np.zeros((n, J), dtype=bool)
     height_px = np.zeros(n)
@@ -431,8 +453,8 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
             T["joints_world"][i, j] = _points(arm_ev, man.joint_spec[name], Mw)
         for k, spec in enumerate(man.shoe_spec):
             feet_w[i, k] = _points(arm_ev, [spec], Mw)
-        for v, cam in enumerate((cam_main, cam_ref)):
-            Ks[v, i], Rs[v, i], ts[v, i] = _camera_truth(cam, dg, w, h)
+        for v, cam in enumerate(cams):
+            _check_camera(cam, dg, w, h, Ks[v, i], Rs[v, i], ts[v, i], i)
         verts = np.concatenate([(np.array(o.evaluated_get(dg).matrix_world) @ lv.T).T[:, :3]
                                 for o, lv in zip(body, local_verts)])
         _, px = cameras.project(verts[None], Ks[0, i:i + 1], Rs[0, i:i + 1], ts[0, i:i + 1])
@@ -467,7 +489,7 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         raise SceneError(f"non-finite truth in {', '.join(bad)} (camera behind the player?)")
     record = {
         "format": FORMAT, "version": VERSION,
-        "bvh": {"path": opts["bvh"], "name": bvh.name, "sha1": sha1, "skeleton": table_name,
+        "bvh": {"path": _portable(bvh), "name": bvh.name, "sha1": sha1, "skeleton": table_name,
                 "frames": info.frames, "fps": info.fps},
         "frames": {"first": a, "stop": b, "count": n,
                    "note": "output frame i is BVH time i/fps after BVH frame 2 (frame 1, "
@@ -480,6 +502,14 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
     fileio.atomic_write_json(out / "scene.json", record)
     fileio.atomic_write_bytes(out / "COMPLETE", b"")
     return out / "truth.npz"
+
+
+def _portable(path: Path) -> str:
+    """The BVH path for scene.json: relative to the repository root when inside it."""
+    try:
+        return path.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        return str(path.resolve())
 
 
 def _visibility(bpy, scene, dg, R, t, joints, radius, own, body_names):

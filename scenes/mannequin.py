@@ -17,6 +17,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from engine import skeleton
+from scenes.palette import COLOURS, srgb_to_linear
 
 
 
@@ -35,21 +36,6 @@ def stature(p: dict) -> float:
             estimates.append(length / frac)
     estimates.append(np.linalg.norm(p["neck"] - p["pelvis"]) / unit[skeleton.LINK_INDEX["pelvis-neck"]])
     return float(np.median(estimates))
-
-# sRGB 0-255; materials store linear values, the Standard view transform maps them back.
-COLOURS = {
-    "skin": (226, 176, 140), "hair": (45, 30, 22), "shirt": (196, 38, 48),
-    "shorts": (28, 32, 44), "shoes": (246, 246, 246),
-    "court": (52, 96, 150), "surround": (62, 122, 82), "lines": (250, 250, 250),
-    "racket": (34, 34, 34), "strings": (232, 222, 160), "world": (172, 186, 200),
-}
-
-
-def srgb_to_linear(rgb):
-    """(3,) 0-255 sRGB -> (3,) linear floats."""
-    c = np.asarray(rgb, float) / 255.0
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
 
 def make_materials() -> dict:
     """One flat material per colour: viewport colour for Workbench, Principled for Cycles."""

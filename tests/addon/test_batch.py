@@ -160,3 +160,124 @@ def test_python_dash_m_entry_bootstraps_the_package(tmp_path):
     res = subprocess.run([sys.executable, "-m", "addon.batch", "--help"], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert res.returncode == 0 and "Exit codes" in res.stdout
+
+
+# ------------------------------------------------------------------------------ on a real scene
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync")
+
+
+def _batch(*argv, timeout=1200):
+    """The batch as a person runs it: `python -m addon.batch` from the repo root."""
+    return subprocess.run([sys.executable, "-m", "addon.batch", *[str(a) for a in argv]], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def e2e(small_scene, tmp_path_factory):
+    """One whole run on the small scene with the simulated annotator (analysis cached in out/cache)."""
+    out = tmp_path_factory.mktemp("batch") / "run"
+    res = _batch("--video", small_scene / "main", "--out", out, "--simulate-annotator", small_scene / "truth.npz",
+                 "--reference-camera", small_scene / "truth.npz", "--reference-video", small_scene / "reference")
+    return small_scene, out, res
+
+
+def test_batch_end_to_end_writes_every_output(e2e):
+    from keypose.engine import results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    truth = np.load(scene / "truth.npz")
+    n = truth["joints_cam"].shape[0]
+    result = results.load(out / "result.npz")
+    assert result["joints_3d"].shape == (n, 15, 3)
+    annotated = set(int(f) for f in result["annotated_frames"])
+    assert annotated == set(int(f) for f in np.r_[result["keyframes_upper"], result["keyframes_lower"]])
+    bvh = (out / "motion.bvh").read_text()
+    assert bvh.startswith("HIERARCHY") and f"Frames: {n}" in bvh
+    assert (out / "scene.blend").stat().st_size > 10_000
+    tiles = sorted((out / "verify").glob("frame_*.png"))
+    sheet = cv2.imread(str(out / "verify" / "contact_sheet.png"))
+    assert len(tiles) >= 10 and sheet is not None and sheet.shape[1] > 600
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["frames"] == n and metrics["annotated_frames"] == len(annotated)
+    # Progress went to stderr with a rate and time left; the summary to stdout.
+    assert "/s" in res.stderr and "left" in res.stderr
+    assert "PA-MPJPE" in res.stdout and "report:" in res.stdout
+
+
+def test_batch_report_loads_its_images_in_chromium(e2e, tmp_path):
+    import shutil
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    exe = shutil.which("chromium")
+    assert exe, "chromium is not installed: run `make browser` (apt-get install -y chromium)"
+    page = out / "report.html"
+    dom = subprocess.run([exe, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'p'}", "--virtual-time-budget=10000",
+                          "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
+    body = dom.stdout[dom.stdout.find("<body"):][:300]
+    assert 'data-images="loaded"' in body, body
+    total = int(body.split('data-images-total="')[1].split('"')[0])
+    # Two matrices, two occurrence graphs, the keyframe sheet, the error plot, two
+    # confidence pictures and the verification sheet.
+    assert total == 9, body
+
+
+def test_batch_headline_figures_beat_the_keyframe_interpolation(e2e):
+    """Refinement is shown to help: PA-MPJPE well under that of the smooth key-pose
+    interpolation alone (`initial_joints_3d`), on far fewer annotated frames than all.
+
+    Thresholds from `make bench` / bench/reconstruct.py (see BENCHMARKS.md): with the
+    simulated annotator's 2 px clicks the 3D stage alone reaches well under 100 mm.
+    """
+    from keypose.engine import metrics, results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    truth = np.load(scene / "truth.npz")
+    result = results.load(out / "result.npz")
+    refined = np.nanmean(metrics.pa_mpjpe(result["joints_3d"], truth["joints_cam"]))
+    interpolated = np.nanmean(metrics.pa_mpjpe(result["initial_joints_3d"], truth["joints_cam"]))
+    reported = json.loads((out / "metrics.json").read_text())
+    assert reported["pa_mpjpe_mm"] == pytest.approx(refined, rel=1e-6)
+    assert reported["annotated_share"] < 0.25
+    assert refined < 0.85 * interpolated, (refined, interpolated)
+    assert refined < 100.0, refined
+    assert reported["ref_error_height"] < 0.10
+
+
+def test_missing_keyframes_stop_before_reconstructing_and_are_named(e2e, tmp_path):
+    """Exit 5: the annotations lack one keyframe of the run; the run says which and writes nothing new."""
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((out / "annotations.json").read_text())
+    dropped = doc["keyframes"].pop(len(doc["keyframes"]) // 2)["frame"]
+    ann = tmp_path / "ann.json"
+    ann.write_text(json.dumps(doc))
+    before = (out / "result.npz").stat().st_mtime_ns
+    r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)  # same run: folder reused
+    assert r.returncode == pipeline.EXIT_KEYFRAMES_MISSING == 5, r.stderr[-2000:]
+    assert f"frames {dropped}" in r.stderr and "Nothing was reconstructed" in r.stderr
+    assert (out / "result.npz").stat().st_mtime_ns == before
+    todo = annotations_io.load(out / "annotations.todo.json")
+    assert dropped in set(int(f) for f in todo.frames)
+    assert json.loads(ann.read_text()) == doc  # the person's file is not touched
+
+
+def test_phase_one_lists_the_keyframes_to_annotate(e2e, tmp_path):
+    """Exit 3: set-up marks only; the template gets one empty entry per keyframe of the run."""
+    from keypose.engine import results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((out / "annotations.json").read_text())
+    doc["keyframes"] = []
+    ann = tmp_path / "ann.json"
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)
+    assert r.returncode == pipeline.EXIT_ANNOTATE == 3, r.stderr[-2000:]
+    assert "Phase one done" in r.stderr and str(ann) in r.stderr
+    result = results.load(out / "result.npz")
+    chosen = set(int(f) for f in np.r_[result["keyframes_upper"], result["keyframes_lower"]])
+    template = json.loads(ann.read_text())
+    assert set(k["frame"] for k in template["keyframes"]) == chosen
+    assert all(all(v is None for v in k["joints"].values()) for k in template["keyframes"])
+    assert template["setup"] == doc["setup"]
+    assert list(ann.parent.glob("ann.json.*.bak"))  # the file it replaced was backed up

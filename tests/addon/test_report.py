@@ -1,4 +1,5 @@
 """report.html: pictures drawn right, and the page loads its images in a real headless browser."""
+import base64
 import re
 import shutil
 import subprocess
@@ -47,36 +48,41 @@ def _periodic_run(n=240, period=60):
 
 
 def test_report_loads_every_image_in_headless_chromium(tmp_path):
+    from keypose.engine import pictures
+    from keypose.engine.keyframes import select_keyframes
     D, frames, assign, well, conf, err = _periodic_run()
+    ks = select_keyframes(D, alpha=0.95, T=10)
+    matrix_png = tmp_path / "matrix.png"
+    pictures.matrix_image(D, ks.frames, matrix_png)                   # as the analysis writes it
     rng = np.random.default_rng(0)
-    thumbs = [np.full((90, 60, 3), 40 * i, np.uint8) for i in range(4)]
-    verify = report.contact_sheet([rng.integers(0, 255, (72, 128, 3), dtype=np.uint8) for _ in range(6)],
-                                  [f"frame {i}" for i in range(6)], cols=3)
+    verify = rng.integers(0, 255, (180, 640, 3), dtype=np.uint8)
     page = report.build_report(tmp_path / "report.html", title="test run", headline={"frames": 240},
-                               matrices={"upper D": D, "lower D": D}, keyframes={"upper": (frames, assign, well)},
-                               keyframe_sheet=report.contact_sheet(thumbs, ["a", "b", "c", "d"]),
+                               matrices={"upper D": matrix_png, "lower D": pictures.matrix_image(D)},
+                               occurrence={"upper": pictures.occurrence_graph(ks, D)},
                                per_frame_error={"refined": err, "interpolation": err + 20},
-                               annotated_frames=frames, confidence=conf, verify_sheet=verify)
+                               annotated_frames=frames, confidence=conf, verify_sheet=verify,
+                               notes=["a warning"])
     html = page.read_text()
     # Self-contained: every picture is a data URI, nothing is fetched.
     srcs = re.findall(r'<img src="([^"]+)"', html)
-    assert len(srcs) == 8 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert len(srcs) == 7 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert "a warning" in html
 
     dom = _browser(tmp_path, page, "--virtual-time-budget=10000", "--dump-dom")
     assert dom.returncode == 0, dom.stderr[-2000:]
     attrs = _body_attrs(dom.stdout)
     assert attrs.get("images") == "loaded", attrs
-    assert attrs.get("images-total") == "8" and attrs.get("images-ok") == "8", attrs
+    assert attrs.get("images-total") == "7" and attrs.get("images-ok") == "7", attrs
 
     shot = tmp_path / "shot.png"
-    res = _browser(tmp_path, page, f"--screenshot={shot}", "--window-size=1100,1400")
+    res = _browser(tmp_path, page, f"--screenshot={shot}", "--window-size=1100,2400")
     assert res.returncode == 0 and shot.exists(), res.stderr[-2000:]
     image = cv2.imread(str(shot))
-    assert image.shape[:2] == (1400, 1100)
-    # The distance matrices are drawn in the inferno colormap: a screenshot of a page whose
-    # images failed would be white and grey only.
+    assert image.shape[:2] == (2400, 1100)
+    # The confidence strip (viridis) and the random verification sheet are colourful: a
+    # page whose images failed shows white and grey only.
     saturation = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)[..., 1]
-    assert (saturation > 100).mean() > 0.05
+    assert (saturation > 100).mean() > 0.03
 
 
 def test_browser_check_catches_a_broken_image(tmp_path):
@@ -87,14 +93,6 @@ def test_browser_check_catches_a_broken_image(tmp_path):
     dom = _browser(tmp_path, page, "--virtual-time-budget=10000", "--dump-dom")
     attrs = _body_attrs(dom.stdout)
     assert attrs.get("images") == "broken" and attrs.get("images-ok") == "1", attrs
-
-
-def test_matrix_image_is_dark_where_frames_match():
-    D, *_ = _periodic_run(n=120, period=60)
-    img = report.matrix_image(D, max_size=120)[22:]          # below the title strip
-    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float)
-    assert grey[30, 30] < 40 and grey[30, 90] < 40           # same frame, one period apart
-    assert grey[0, 30] > 150                                 # half a period apart: least alike
 
 
 def test_line_plot_draws_each_series_at_its_value():
@@ -119,29 +117,30 @@ def test_line_plot_leaves_a_gap_at_nan():
     assert hit[x(20)] and hit[x(80)] and not hit[x(45):x(55)].any()
 
 
-def test_occurrence_graph_puts_frames_at_their_keyframe_row():
-    frames = np.array([3, 50])
-    assign = np.r_[np.zeros(50, int), np.ones(50, int)]
-    img = report.occurrence_image(frames, assign, None, size=(400, 200))
-    colour = np.array(report.PALETTE[0])
-    mask = np.abs(img.astype(int) - colour).sum(axis=2) < 60
-    top, ph = 30, 200 - 64
-    row_of = lambda k: int(round(top + (1 - (k + 0.5) / 2) * ph))
-    x_first, x_second = int(64 + 20 / 99 * 322), int(64 + 80 / 99 * 322)
-    assert mask[row_of(0) - 2:row_of(0) + 3, x_first - 3:x_first + 3].any()
-    assert mask[row_of(1) - 2:row_of(1) + 3, x_second - 3:x_second + 3].any()
-    assert not mask[row_of(1) - 2:row_of(1) + 3, x_first - 3:x_first + 3].any()
+def test_confidence_strip_is_bright_where_confident():
+    conf = np.zeros((100, J))
+    conf[50:, 3] = 1.0
+    img = report.confidence_image(conf, size=(400, 260))
+    left, top = 90, 24
+    row_h = (260 - top - 8) / J
+    y = int(top + 3.5 * row_h)
+    x_sure, x_none = left + int(0.75 * 300), left + int(0.25 * 300)
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(int)
+    assert grey[y, x_sure] > grey[y, x_none] + 100
 
 
-def test_contact_sheet_tiles_in_rows():
-    sheet = report.contact_sheet([np.full((50, 100, 3), 255, np.uint8)] * 5, cols=2, cell_height=50)
-    assert sheet.shape == (3 * (50 + 18), 2 * 100, 3)
+def test_png_files_are_embedded_as_they_are(tmp_path):
+    png = tmp_path / "a.png"
+    cv2.imwrite(str(png), np.full((5, 7, 3), 9, np.uint8))
+    page = report.build_report(tmp_path / "r.html", title="t", headline={}, verify_sheet=png)
+    assert base64.b64encode(png.read_bytes()).decode() in page.read_text()
+    (tmp_path / "b.png").write_text("not a png")
+    with pytest.raises(EngineError, match="b.png is not a PNG"):
+        report.build_report(tmp_path / "r.html", title="t", headline={}, verify_sheet=tmp_path / "b.png")
 
 
 def test_bad_pictures_raise_engine_error():
-    with pytest.raises(EngineError, match="distance matrix"):
-        report.matrix_image(np.zeros((3, 4)))
     with pytest.raises(EngineError, match="confidence"):
         report.confidence_image(np.zeros((10, 3)))
-    with pytest.raises(EngineError, match="at least one image"):
-        report.contact_sheet([])
+    with pytest.raises(EngineError, match="cannot encode"):
+        report.png_bytes(np.zeros((4, 4), np.float32))

@@ -96,14 +96,17 @@ def test_greedy_matches_brute_force_on_random_matrix():
 
 
 def test_beta_rule_on_constant_speed_motion():
-    # Pose moves 0.3 per frame: C(i, i+h) = 0.3 h with h = T // 2.
+    # Pose moves 0.3 per frame: frames 1/25 s apart differ by 0.3 (25 fps) or 0.6 (50 fps).
     i = np.arange(50, dtype=float)
     C = np.abs(0.3 * (i[:, None] - i[None, :]))
-    assert choose_beta(C, fps=25) == pytest.approx(0.3 * 5)
-    assert choose_beta(C, fps=50) == pytest.approx(0.3 * 10)
-    assert choose_beta(C, T=4) == pytest.approx(0.3 * 2)
+    assert choose_beta(C, fps=25) == pytest.approx(0.3)
+    assert choose_beta(C, fps=30) == pytest.approx(0.3)
+    assert choose_beta(C, fps=50) == pytest.approx(0.6)
     ks = select_keyframes(C, fps=25)
-    assert ks.beta == pytest.approx(1.5) and ks.T == 10
+    assert ks.beta == pytest.approx(0.3) and ks.T == 10
+    # Each keyframe well-represents only itself (neighbours are at exactly beta, not below),
+    # and gaps shorter than T are interpolated: keyframes at most T frames apart.
+    assert np.diff(ks.frames).max() <= 10
 
 
 def test_T_scales_with_fps():
@@ -151,3 +154,14 @@ def test_unmeasured_frames_never_keyframes():
     assert (ks.assign == 0).all()
     with pytest.raises(EngineError, match="no frame"):
         select_keyframes(D, valid=np.zeros(60, bool))
+
+
+def test_beta_floor_admits_noise_of_a_still_subject():
+    # The subject does not move: C is measurement noise only, alike at every offset.
+    rng = np.random.default_rng(11)  # any seed: the property holds for any noise
+    noise = rng.uniform(0.01, 0.02, (80, 80))
+    C = np.triu(noise, 1) + np.triu(noise, 1).T
+    beta = choose_beta(C, fps=25)
+    assert beta == pytest.approx(np.percentile(np.diagonal(C, 1), 90))
+    ks = select_keyframes(C, beta=beta, T=10)
+    assert len(ks.frames) <= 2  # one pose: one keyframe (two at most, from the noise)

@@ -345,3 +345,60 @@ def test_propose_from_the_nearest_annotated_keyframe(tmp_path):
     lonely.set_keyframe(2, poses[2], np.zeros(L, np.int8))
     with pytest.raises(EngineError, match="no other keyframe"):
         T.propose_arrays(2, src, head, feet, D, D, lonely, _edgels_of)
+
+
+# ----------------------------------------------------------------------------- the small scene
+@pytest.fixture(scope="module")
+def analysed_small(small_scene, tmp_path_factory):
+    from keypose.engine import annotate_sim
+    from keypose.engine.analyse import analyse
+    truth = dict(np.load(small_scene / "truth.npz"))
+    src = open_frames(small_scene / "main")
+    an = analyse(src, annotate_sim.setup_marks(truth, 0), cache_dir=tmp_path_factory.mktemp("analysis"),
+                 pictures=False)
+    return truth, src, an
+
+
+def _pck(joints, truth, fraction):
+    err = np.linalg.norm(joints - truth["joints_2d"], axis=2)
+    err = np.where(np.isfinite(err), err, np.inf)          # a missing joint is a miss
+    return float((err <= fraction * truth["height_px"][:, None]).mean())
+
+
+@pytest.mark.slow
+def test_small_scene_transfer_accuracy(analysed_small):
+    from keypose.engine import annotate_sim
+    truth, src, an = analysed_small
+    ann = annotate_sim.simulate(truth, an.keyframe_frames())
+    joints, conf = T.transfer(src, an, ann)
+    n = len(src)
+    assert joints.shape == (n, J, 2) and conf.shape == (n, J)
+    assert np.all((conf >= 0) & (conf <= 1))
+    assert np.all(np.isnan(joints).any(axis=2) == (conf == 0))
+    # Measured 97.6% / 88.7% (bench figures are on the 300-frame scene); bands below that.
+    assert _pck(joints, truth, 0.10) >= 0.94
+    assert _pck(joints, truth, 0.05) >= 0.82
+    # On a keyframe the transfer returns (nearly) the annotation itself.
+    k = an.keyframe_frames()
+    both = [f for f in k if f in an.upper.frames and f in an.lower.frames]
+    if both:
+        err = np.linalg.norm(joints[both] - ann.joints[[ann.index_of(f) for f in both]], axis=2)
+        assert np.nanmedian(err) < 1.0
+    copy, _ = T.transfer(src, an, ann, method="copy")
+    assert _pck(joints, truth, 0.05) >= _pck(copy, truth, 0.05) - 0.01
+
+
+@pytest.mark.slow
+def test_small_scene_proposals(analysed_small):
+    from keypose.engine import annotate_sim
+    truth, src, an = analysed_small
+    frames = an.keyframe_frames()
+    hits = []
+    for f in frames[1:-1]:   # each inner keyframe proposed from all the others
+        rest = annotate_sim.simulate(truth, [g for g in frames if g != f])
+        joints, conf = T.propose(int(f), src, an, rest)
+        err = np.linalg.norm(joints - truth["joints_2d"][f], axis=1)
+        hits.append(np.where(np.isfinite(err), err, np.inf) <= 0.05 * truth["height_px"][f])
+    assert np.mean(hits) >= 0.6
+    with pytest.raises(EngineError, match="no other keyframe"):
+        T.propose(int(frames[0]), src, an, annotate_sim.simulate(truth, [frames[0]]))

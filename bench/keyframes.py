@@ -1,0 +1,228 @@
+"""Benchmark of the keyframe stage (issue 3): quality against scene truth, and speed.
+
+Run by hand, prints figures (no assertions)::
+
+    nice .venv/bin/python -m bench.keyframes --scene out/scenes/cmu_002_07_300
+    nice .venv/bin/python -m bench.keyframes --scene out/scenes/cmu_002_07_300 --localise truth --loop 6
+
+Quality (on the scene as it is):
+  (a) pose-representative keyframes: for each frame, is the truth 2D pose of its assigned
+      keyframe (upper joints from the upper set, lower from the lower; both poses aligned by
+      head and feet) closer than that of a random frame?  Share of frames, one seeded draw,
+      and the exact expectation over all frames; median joint distance frame vs keyframe, px.
+  (b) share of frames to annotate: |upper u lower keyframes| / N.
+Speed (``--loop k``: the scene's frames looped k times, for timing only): per-frame feature
+ms, the two N x N matrices in seconds (and at N/4, N/2 for the growth), keyframe selection,
+end-to-end analyse, peak memory (max RSS).
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from engine import skeleton  # noqa: E402
+
+
+def aligned_truth(joints_2d: np.ndarray, feet_2d: np.ndarray):
+    """Truth joints in each frame's head/feet frame (head (0, 0), feet midpoint (0, 1)).
+
+    Returns
+    -------
+    X : ndarray of shape (N, J, 2)
+        Body units.
+    d : ndarray of shape (N,)
+        Head-to-feet distance, px (to turn body units back into pixels).
+    """
+    head = joints_2d[:, skeleton.JOINT_INDEX["head"]]
+    u = feet_2d.mean(axis=1) - head
+    d = np.linalg.norm(u, axis=1)
+    c, s = u[:, 1] / d, u[:, 0] / d     # rotation taking u to +y
+    rel = joints_2d - head[:, None]
+    x = (c[:, None] * rel[..., 0] - s[:, None] * rel[..., 1]) / d[:, None]
+    y = (s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]) / d[:, None]
+    return np.stack([x, y], axis=-1), d
+
+
+def representativeness(joints_2d, feet_2d, keysets: dict, seed: int = 0) -> dict:
+    """Figure (a): how well each frame's keyframe stands for its truth pose.
+
+    Parameters
+    ----------
+    joints_2d : ndarray of shape (N, J, 2)
+    feet_2d : ndarray of shape (N, 2, 2)
+    keysets : dict
+        ``{"upper": KeyframeSet, "lower": KeyframeSet}`` (``frames``, ``assign``).
+    seed : int
+        For the one random frame drawn per frame.
+
+    Returns
+    -------
+    dict
+        Per part and ``"both"``: ``beats_random`` (share of frames whose keyframe is closer
+        than one random frame), ``beats_random_expected`` (probability over all frames),
+        ``median_px`` (median mean-joint distance frame vs keyframe, px).
+    """
+    X, d = aligned_truth(np.asarray(joints_2d, float), np.asarray(feet_2d, float))
+    N = len(X)
+    rng = np.random.default_rng(seed)
+    rand = rng.integers(0, N - 1, N)
+    rand = rand + (rand >= np.arange(N))  # a frame other than itself
+    out = {}
+    total = np.zeros((N, N))
+    key_total = np.zeros(N)
+    for part, joints in skeleton.BODY_PARTS.items():
+        ks = keysets[part]
+        P = X[:, joints]
+        dist = np.linalg.norm(P[:, None] - P[None, :], axis=-1).mean(axis=-1)  # (N, N) body units
+        key = np.asarray(ks.frames)[np.asarray(ks.assign)]
+        dk = dist[np.arange(N), key]
+        others = ~np.eye(N, dtype=bool)
+        out[part] = {
+            "beats_random": float(np.mean(dk < dist[np.arange(N), rand])),
+            "beats_random_expected": float(((dist > dk[:, None]) & others).sum() / others.sum()),
+            "median_px": float(np.median(dk * d)),
+        }
+        total += dist * len(joints)
+        key_total += dk * len(joints)
+    total /= skeleton.J
+    key_total /= skeleton.J
+    others = ~np.eye(N, dtype=bool)
+    out["both"] = {"beats_random": float(np.mean(key_total < total[np.arange(N), rand])),
+                   "beats_random_expected": float(((total > key_total[:, None]) & others).sum() / others.sum()),
+                   "median_px": float(np.median(key_total * d))}
+    return out
+
+
+class LoopedFrames:
+    """A frame source repeating another ``times`` times (timing runs only)."""
+
+    def __init__(self, source, times: int):
+        self.source, self.times = source, int(times)
+        self.path = Path(str(source.path) + f"#loop{times}")
+        self.size, self.fps, self.start = source.size, source.fps, 0
+
+    def __len__(self):
+        return len(self.source) * self.times
+
+    def read(self, i):
+        return self.source.read(int(i) % len(self.source))
+
+    def __iter__(self):
+        for i in range(len(self)):
+            yield i, self.read(i)
+
+
+def _maxrss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(argv=None) -> int:
+    from engine.analyse import analyse, localisation_from_points
+    from engine.annotate_sim import setup_marks
+    from engine.distance import combine, directed_sums, smooth
+    from engine.edgels import EdgelSet, extract_edgels
+    from engine.frames import open_frames
+    from engine.keyframes import choose_beta, select_keyframes
+    from engine.regions import learn_regions
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", default="out/scenes/cmu_002_07_300")
+    ap.add_argument("--localise", choices=("engine", "truth"), default="engine",
+                    help="head/feet from engine.localise (default) or from the truth")
+    ap.add_argument("--loop", type=int, default=0, help="also time on the frames looped this many times")
+    ap.add_argument("--alpha", type=float, default=0.95)
+    args = ap.parse_args(argv)
+
+    scene = Path(args.scene)
+    truth = dict(np.load(scene / "truth.npz"))
+    src = open_frames(scene / "main", fps=float(truth["fps"]))
+    setup = setup_marks(truth, 0)
+    N = len(src)
+    truth_loc = localisation_from_points(truth["joints_2d"][:, 0], truth["feet_2d"], src.size)
+    print(f"scene {scene}: {N} frames {src.size[0]}x{src.size[1]} at {src.fps:g} fps, localisation: {args.localise}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        a = analyse(src, setup, cache_dir=tmp, alpha=args.alpha,
+                    localisation=truth_loc if args.localise == "truth" else None)
+        t_run = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        analyse(src, setup, cache_dir=tmp, alpha=args.alpha,
+                localisation=truth_loc if args.localise == "truth" else None)
+        t_again = time.perf_counter() - t0
+    rep = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": a.upper, "lower": a.lower})
+    print(f"analyse: {t_run:.1f} s, unchanged second run {t_again * 1e3:.0f} ms; T = {a.upper.T}, "
+          f"beta upper {a.beta['upper']:.4f} lower {a.beta['lower']:.4f}")
+    print(f"warnings: {a.warnings}")
+    for part in ("upper", "lower"):
+        ks = a.keyframes(part)
+        r = rep[part]
+        print(f"  {part}: K = {len(ks.frames)} {list(ks.frames)}; W {ks.well.mean():.1%} J {ks.interp.mean():.1%}; "
+              f"(a) beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
+              f"median {r['median_px']:.1f} px")
+    r = rep["both"]
+    print(f"  all joints: beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
+          f"median frame-keyframe distance {r['median_px']:.1f} px "
+          f"(person ~{np.median(truth['height_px']):.0f} px tall)")
+    print(f"(b) frames to annotate: {len(a.keyframe_frames())} of {N} = {a.annotation_share():.2%}")
+
+    if args.loop:
+        loop = LoopedFrames(src, args.loop)
+        n = len(loop)
+        print(f"speed on {n} frames ({N} looped {args.loop}x), truth localisation looped:")
+        loc = localisation_from_points(np.tile(truth["joints_2d"][:, 0], (args.loop, 1)),
+                                       np.tile(truth["feet_2d"], (args.loop, 1, 1)), src.size)
+        regions = learn_regions(src.read(0), setup)
+        t_dec = t_feat = 0.0
+        frames = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            img = loop.read(i)
+            t1 = time.perf_counter()
+            frames.append(extract_edgels(img, regions, loc.head[i], loc.feet[i]))
+            t_feat += time.perf_counter() - t1
+            t_dec += t1 - t0
+        es = EdgelSet.pack(frames)
+        print(f"  features: {t_feat / n * 1e3:.2f} ms/frame (+ PNG decode {t_dec / n * 1e3:.2f} ms/frame), "
+              f"{es.counts().mean():.0f} edge elements/frame")
+        for m in (n // 4, n // 2, n):
+            sub = EdgelSet.pack([es[i] for i in range(m)])
+            t0 = time.perf_counter()
+            count, total, cnt = directed_sums(sub, regions.n_regions)
+            mats = [combine(count[p], total[p], cnt[p]) for p in range(2)]
+            del count, total
+            t1 = time.perf_counter()
+            Ds = []
+            for A, B, C in mats:
+                Ds.append(smooth(C, choose_beta(C, fps=src.fps)))
+            t2 = time.perf_counter()
+            print(f"  N = {m}: A, B, C both parts {t1 - t0:.2f} s; D both parts {t2 - t1:.2f} s")
+        t0 = time.perf_counter()
+        for D in Ds:
+            select_keyframes(D, alpha=args.alpha, fps=src.fps)
+        print(f"  keyframe selection, both parts, N = {n}: {time.perf_counter() - t0:.2f} s")
+        del mats, Ds
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            a = analyse(loop, setup, cache_dir=tmp, alpha=args.alpha, localisation=loc)
+            print(f"  analyse end-to-end (truth localisation; decode, features, matrices, keyframes, "
+                  f"pictures): {time.perf_counter() - t0:.1f} s, {len(a.keyframe_frames())} keyframes")
+        print(f"  peak memory (max RSS of this process): {_maxrss_mb():.0f} MB")
+        per = 4 * 18000 ** 2 / 2 ** 30
+        print(f"  at N = 18000 one N x N float32 matrix is {per:.2f} GiB: A, B, C, D x 2 parts = {8 * per:.1f} GiB "
+              f"on disk (memory-mapped on load), plus {4 * per:.1f} GiB of directed sums while computing")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

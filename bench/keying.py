@@ -1,0 +1,69 @@
+"""Keying speed: 1800 frames x 14 bones onto the Keypose armature (target < 2 s).
+
+Run by hand: ``.venv/bin/python -m bench.keying [--frames 1800] [--repeat 3]``.  Prints the
+time to build the armature and to key it densely (4 quaternion curves per bone plus the
+root location and the confidence curves), and the sparse variant, on a constructed motion.
+"""
+import argparse
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if "keypose" not in sys.modules:  # load the repo as the package Blender would see
+    spec = importlib.util.spec_from_file_location("keypose", ROOT / "__init__.py",
+                                                  submodule_search_locations=[str(ROOT)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["keypose"] = mod
+    spec.loader.exec_module(mod)
+
+
+def motion(n: int, seed: int = 0) -> dict:
+    from scipy.spatial.transform import Rotation
+    from keypose.addon import posemath
+    from keypose.engine import skeleton
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 20 * np.pi, n)[:, None, None]
+    rot = Rotation.from_rotvec((rng.normal(size=(skeleton.L, 3))[None] * np.sin(t)).reshape(-1, 3))
+    dirs = rot.apply(np.tile(posemath.REST_POSE_DIRECTIONS, (n, 1))).reshape(n, skeleton.L, 3)
+    x = np.zeros((n, skeleton.J, 3))
+    lengths = skeleton.default_limb_lengths()
+    for k, (p, c) in enumerate(skeleton.LINKS):
+        x[:, c] = x[:, p] + lengths[k] * dirs[:, k]
+    return {"joints_3d": x, "joints_2d": x[..., :2], "annotated_frames": np.arange(0, n, 60),
+            "confidence": rng.uniform(size=(n, skeleton.J))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=1800)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+    import bpy
+    import keypose
+    from keypose.addon import armature, posemath
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    keypose.register()
+    result = motion(args.frames)
+    lengths, _ = posemath.result_lengths(result["joints_3d"])
+    t0 = time.perf_counter()
+    obj = armature.build_armature(bpy.context, lengths)
+    print(f"build armature + body: {time.perf_counter() - t0:.3f} s")
+    quiet = lambda *a: None  # noqa: E731
+    for mode in ("DENSE", "SPARSE"):
+        times = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            info = armature.key_armature(bpy.context, obj, result, mode=mode, report=quiet)
+            times.append(time.perf_counter() - t0)
+        print(f"key {mode.lower():6s} {args.frames} frames x {len(lengths)} bones: best {min(times):.3f} s, "
+              f"median {np.median(times):.3f} s, {info['keys']} keys")
+    keypose.unregister()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""The scenes' flat colours (plain Python, so tests can classify rendered pixels by them).
+
+sRGB 0-255.  Materials store the linear values; the Standard view transform and flat
+lighting render each one back as exactly this colour (up to anti-aliased edges).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+COLOURS = {
+    "skin": (226, 176, 140), "hair": (45, 30, 22), "shirt": (196, 38, 48),
+    "shorts": (28, 32, 44), "shoes": (246, 246, 246),
+    "court": (52, 96, 150), "surround": (62, 122, 82), "lines": (250, 250, 250),
+    "racket": (34, 34, 34), "strings": (232, 222, 160), "world": (172, 186, 200),
+}
+BODY = ("skin", "hair", "shirt", "shorts", "shoes")
+"""Colours of the person (the racket is not the person)."""
+
+
+def srgb_to_linear(rgb) -> np.ndarray:
+    """(..., 3) 0-255 sRGB -> linear floats in [0, 1]."""
+    c = np.asarray(rgb, float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
