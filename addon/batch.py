@@ -169,9 +169,9 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     # scene.blend keeps this placement; result.npz keeps the engine's own numbers.
     from .pipeline import place_at_truth, place_in_camera
     keyed = result
-    if truth is not None and ref_camera is not None and ref_camera.get("main") is not None:
+    if s.main_camera is not None and truth is not None:
         keyed = dict(result, joints_3d=place_at_truth(result, truth))
-    elif ref_camera is not None and ref_camera.get("main") is not None and "scale" in result:
+    elif s.main_camera is not None and ref_camera.get("main") is not None and "scale" in result:
         keyed = dict(result, joints_3d=place_in_camera(result, ref_camera["main"][0]))
     arm = operators.key_result(context, keyed, mode="DENSE", report=_report)
     t["keying"] = time.monotonic() - t0
@@ -239,18 +239,29 @@ def _cameras_from_blend(path: Path) -> tuple:
     """(reference, main or None) camera objects appended from a .blend.
 
     The reference is the camera whose name contains "ref" (any case), or the only camera;
-    the main camera is that file's scene camera when it is another one.
+    the main camera one whose name contains "main" (a batch's own ``scene.blend`` has both,
+    "Keypose Reference Camera" and "Keypose Main Camera").  Other objects are not kept.
     """
     import bpy
-    with bpy.data.libraries.load(str(path)) as (src, dst):
-        dst.objects = list(src.objects)
-        dst.scenes = list(src.scenes)[:1]
-    cams = [o for o in dst.objects if o is not None and o.type == 'CAMERA']
+    from . import armature
+    skip = {armature.ARMATURE_NAME, armature.BODY_NAME}
+    try:
+        with bpy.data.libraries.load(str(path)) as (src, dst):
+            dst.objects = [name for name in src.objects if name not in skip]
+    except OSError as exc:
+        raise pipeline_error(f"--reference-camera {path}: cannot read the .blend ({exc})") from None
+    loaded = [o for o in dst.objects if o is not None]
+    cams = [o for o in loaded if o.type == 'CAMERA']
+    for o in loaded:
+        if o.type != 'CAMERA':
+            bpy.data.objects.remove(o)
     refs = [c for c in cams if "ref" in c.name.lower()] or (cams if len(cams) == 1 else [])
     if not refs:
-        raise pipeline_error(f"--reference-camera {path}: no camera named '...Reference...' (or a single camera)")
+        raise pipeline_error(f"--reference-camera {path}: no camera named '...Reference...' (or a single camera) "
+                             f"among {[c.name for c in cams]}")
     ref = refs[0]
-    main = dst.scenes[0].camera if dst.scenes and dst.scenes[0].camera not in (None, ref) else None
+    mains = [c for c in cams if c is not ref and "main" in c.name.lower()]
+    main = mains[0] if mains else None
     for obj in (ref, main):
         if obj is not None and obj.name not in bpy.context.scene.collection.objects:
             bpy.context.scene.collection.objects.link(obj)

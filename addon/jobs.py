@@ -161,8 +161,8 @@ class JobOperator:
     def execute(self, context):
         try:
             job = self.prepare(context)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # bad input found while gathering it: one clear report
+            self.report({'ERROR'}, describe(exc))
             return {'CANCELLED'}
         state = run_blocking(context, job, report=self.report)
         return {'FINISHED'} if state == 'FINISHED' else {'CANCELLED'}
@@ -176,8 +176,8 @@ class JobOperator:
             return {'CANCELLED'}
         try:
             job = self.prepare(context)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # bad input found while gathering it: one clear report
+            self.report({'ERROR'}, describe(exc))
             return {'CANCELLED'}
         self._runner = Runner(job)
         state = wm.keypose_job

@@ -69,6 +69,13 @@ def _need_keyframes(cls, context) -> bool:
     return True
 
 
+def _need_armature(cls) -> bool:
+    if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
+        cls.poll_message_set("reconstruct or load a result first")
+        return False
+    return True
+
+
 def current_frame(context) -> int:
     """Engine frame shown now (the scene frame mapped through the clip)."""
     s = settings_of(context)
@@ -192,15 +199,14 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
 
 
 # ---------------------------------------------------------------------------- analyse
-def _load_picture(path) -> None:
+def _load_picture(path):
+    """Load (or reload) an analysis picture as a Blender image; None if the file is missing."""
     path = Path(path)
     if not path.exists():
-        return
-    img = bpy.data.images.get(path.name)
-    if img is not None and Path(bpy.path.abspath(img.filepath)) == path:
-        img.reload()
-    else:
-        bpy.data.images.load(str(path), check_existing=True)
+        return None
+    img = bpy.data.images.load(str(path), check_existing=True)
+    img.reload()      # re-running the analysis rewrites the file under the same name
+    return img
 
 
 def _pictures_of(analysis) -> list:
@@ -227,8 +233,13 @@ def apply_analysis(context, analysis) -> None:
     beta = getattr(analysis, "beta", None)
     s.beta_default = float(beta["upper"] if isinstance(beta, dict) else getattr(analysis.upper, "beta", 0.0))
     s.T_default = int(getattr(analysis.upper, "T", 0) or 0)
-    for path in _pictures_of(analysis):
-        _load_picture(path)
+    shown = [_load_picture(path) for path in _pictures_of(analysis)]
+    shown = [img for img in shown if img is not None]
+    # Put the first picture (the upper-body distance matrix) in any open Image Editor.
+    screen = getattr(context, "screen", None)
+    for area in screen.areas if screen is not None and shown else ():
+        if area.type == 'IMAGE_EDITOR' and area.spaces.active.image is None:
+            area.spaces.active.image = shown[0]
 
 
 class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
@@ -615,10 +626,7 @@ class KEYPOSE_OT_render_verification(jobs.JobOperator, bpy.types.Operator):
         if s is None or s.ref_camera is None:
             cls.poll_message_set("pick or build a reference camera first (Verify)")
             return False
-        if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
-            cls.poll_message_set("reconstruct or load a result first")
-            return False
-        return True
+        return _need_armature(cls)
 
     def prepare(self, context):
         from . import verify
@@ -635,10 +643,7 @@ class KEYPOSE_OT_export_bvh(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
-            cls.poll_message_set("reconstruct or load a result first")
-            return False
-        return True
+        return _need_armature(cls)
 
     def execute(self, context):
         from . import exports
@@ -659,7 +664,7 @@ class KEYPOSE_OT_export_fbx(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return KEYPOSE_OT_export_bvh.poll.__func__(cls, context)
+        return _need_armature(cls)
 
     def execute(self, context):
         from . import exports

@@ -15,6 +15,7 @@ lengths kept in the scene settings, into :class:`engine.annotations.Annotations`
 """
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 
@@ -58,6 +59,17 @@ def _sequence_first(clip) -> int:
     if clip.source != 'SEQUENCE':
         return 0
     path = Path(bpy.path.abspath(clip.filepath))
+    try:
+        stamp = path.parent.stat().st_mtime_ns
+    except OSError:
+        return 0
+    return _first_in_folder(str(path), stamp)
+
+
+@functools.lru_cache(maxsize=16)
+def _first_in_folder(path: str, _folder_mtime: int) -> int:
+    # Cached per folder state: panels call this on every redraw, a listing is not cheap.
+    path = Path(path)
     m = _NUMBER.search(path.stem)
     if m is None:
         return 0

@@ -126,15 +126,125 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def main(argv=None) -> int:
-    from engine.analyse import analyse, localisation_from_points
+def _load(scene: Path):
+    from engine.analyse import localisation_from_points
     from engine.annotate_sim import setup_marks
+    from engine.frames import open_frames
+
+    truth = dict(np.load(scene / "truth.npz"))
+    src = open_frames(scene / "main", fps=float(truth["fps"]))
+    truth_loc = localisation_from_points(truth["joints_2d"][:, 0], truth["feet_2d"], src.size)
+    return truth, src, setup_marks(truth, 0), truth_loc
+
+
+def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> dict:
+    """Figures (a) and (b) on one scene; flat dict."""
+    from engine.analyse import analyse
+
+    scene = Path(scene)
+    truth, src, setup, truth_loc = _load(scene)
+    N = len(src)
+    log(f"scene {scene}: {N} frames {src.size[0]}x{src.size[1]} at {src.fps:g} fps, localisation: {localise}")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        a = analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=truth_loc if localise == "truth" else None)
+        t_run = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=truth_loc if localise == "truth" else None)
+        t_again = time.perf_counter() - t0
+    rep = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": a.upper, "lower": a.lower})
+    log(f"analyse: {t_run:.1f} s, unchanged second run {t_again * 1e3:.0f} ms; T = {a.upper.T}, "
+        f"beta upper {a.beta['upper']:.4f} lower {a.beta['lower']:.4f}")
+    log(f"warnings: {a.warnings}")
+    fig = {"frames": N, "localisation": localise, "analyse_s": t_run, "cached_rerun_ms": 1e3 * t_again}
+    for part in ("upper", "lower"):
+        ks = a.keyframes(part)
+        r = rep[part]
+        log(f"  {part}: K = {len(ks.frames)} {list(ks.frames)}; W {ks.well.mean():.1%} J {ks.interp.mean():.1%}; "
+            f"(a) beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
+            f"median {r['median_px']:.1f} px")
+        fig.update({f"K_{part}": len(ks.frames), f"beats_random_{part}": r["beats_random"],
+                    f"median_px_{part}": r["median_px"]})
+    r = rep["both"]
+    log(f"  all joints: beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
+        f"median frame-keyframe distance {r['median_px']:.1f} px "
+        f"(person ~{np.median(truth['height_px']):.0f} px tall)")
+    log(f"(b) frames to annotate: {len(a.keyframe_frames())} of {N} = {a.annotation_share():.2%}")
+    fig.update({"beats_random": r["beats_random"], "beats_random_expected": r["beats_random_expected"],
+                "median_px": r["median_px"], "annotated_share": a.annotation_share(),
+                "flagged": len(a.flagged())})
+    return fig
+
+
+def speed(scene, loop: int = 1, alpha: float = 0.95, log=print) -> dict:
+    """Per-frame feature ms, matrix seconds (and growth), selection, end-to-end, memory."""
+    from engine.analyse import analyse, localisation_from_points
     from engine.distance import combine, directed_sums, smooth
     from engine.edgels import EdgelSet, extract_edgels
-    from engine.frames import open_frames
     from engine.keyframes import choose_beta, select_keyframes
     from engine.regions import learn_regions
 
+    truth, src, setup, _ = _load(Path(scene))
+    N = len(src)
+    source = LoopedFrames(src, loop) if loop > 1 else src
+    n = len(source)
+    log(f"speed on {n} frames ({N} looped {loop}x), truth localisation:")
+    loc = localisation_from_points(np.tile(truth["joints_2d"][:, 0], (loop, 1)),
+                                   np.tile(truth["feet_2d"], (loop, 1, 1)), src.size)
+    regions = learn_regions(src.read(setup["frame"]), setup)
+    t_dec = t_feat = 0.0
+    frames = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        img = source.read(i)
+        t1 = time.perf_counter()
+        frames.append(extract_edgels(img, regions, loc.head[i], loc.feet[i]))
+        t_feat += time.perf_counter() - t1
+        t_dec += t1 - t0
+    es = EdgelSet.pack(frames)
+    fig = {"speed_frames": n, "feature_ms_per_frame": 1e3 * t_feat / n, "decode_ms_per_frame": 1e3 * t_dec / n,
+           "edgels_per_frame": float(es.counts().mean())}
+    log(f"  features: {fig['feature_ms_per_frame']:.2f} ms/frame (+ PNG decode {fig['decode_ms_per_frame']:.2f} "
+        f"ms/frame), {fig['edgels_per_frame']:.0f} edge elements/frame")
+    for m in sorted({max(2, n // 4), max(2, n // 2), n}):
+        sub = EdgelSet.pack([es[i] for i in range(m)])
+        t0 = time.perf_counter()
+        count, total, cnt = directed_sums(sub, regions.n_regions)
+        mats = [combine(count[p], total[p], cnt[p]) for p in range(2)]
+        del count, total
+        t1 = time.perf_counter()
+        Ds = [smooth(C, choose_beta(C, fps=src.fps)) for _, _, C in mats]
+        t2 = time.perf_counter()
+        log(f"  N = {m}: A, B, C both parts {t1 - t0:.2f} s; D both parts {t2 - t1:.2f} s")
+        fig[f"matrices_s_N{m}"] = t2 - t0
+    t0 = time.perf_counter()
+    for D in Ds:
+        select_keyframes(D, alpha=alpha, fps=src.fps)
+    fig["selection_s"] = time.perf_counter() - t0
+    log(f"  keyframe selection, both parts, N = {n}: {fig['selection_s']:.2f} s")
+    del mats, Ds
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        a = analyse(source, setup, cache_dir=tmp, alpha=alpha, localisation=loc)
+        fig["analyse_truth_loc_s"] = time.perf_counter() - t0
+    log(f"  analyse end-to-end (truth localisation; decode, features, matrices, keyframes, pictures): "
+        f"{fig['analyse_truth_loc_s']:.1f} s, {len(a.keyframe_frames())} keyframes")
+    fig["peak_rss_mb"] = _maxrss_mb()
+    log(f"  peak memory (max RSS of this process): {fig['peak_rss_mb']:.0f} MB")
+    per = 4 * 18000 ** 2 / 2 ** 30
+    log(f"  at N = 18000 one N x N float32 matrix is {per:.2f} GiB: A, B, C, D x 2 parts = {8 * per:.1f} GiB "
+        f"on disk (memory-mapped on load), plus {4 * per:.1f} GiB of directed sums while computing")
+    return fig
+
+
+def run(scene=None) -> dict:
+    """Figures for ``bench.run``: quality with the engine's localisation and speed, on one scene."""
+    scene = Path(scene) if scene is not None else ROOT / "out" / "scenes" / "cmu_002_07_300"
+    quiet = lambda *a, **k: None  # noqa: E731
+    return {**quality(scene, "engine", log=quiet), **speed(scene, 1, log=quiet)}
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scene", default="out/scenes/cmu_002_07_300")
     ap.add_argument("--localise", choices=("engine", "truth"), default="engine",
@@ -142,85 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument("--loop", type=int, default=0, help="also time on the frames looped this many times")
     ap.add_argument("--alpha", type=float, default=0.95)
     args = ap.parse_args(argv)
-
-    scene = Path(args.scene)
-    truth = dict(np.load(scene / "truth.npz"))
-    src = open_frames(scene / "main", fps=float(truth["fps"]))
-    setup = setup_marks(truth, 0)
-    N = len(src)
-    truth_loc = localisation_from_points(truth["joints_2d"][:, 0], truth["feet_2d"], src.size)
-    print(f"scene {scene}: {N} frames {src.size[0]}x{src.size[1]} at {src.fps:g} fps, localisation: {args.localise}")
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        a = analyse(src, setup, cache_dir=tmp, alpha=args.alpha,
-                    localisation=truth_loc if args.localise == "truth" else None)
-        t_run = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        analyse(src, setup, cache_dir=tmp, alpha=args.alpha,
-                localisation=truth_loc if args.localise == "truth" else None)
-        t_again = time.perf_counter() - t0
-    rep = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": a.upper, "lower": a.lower})
-    print(f"analyse: {t_run:.1f} s, unchanged second run {t_again * 1e3:.0f} ms; T = {a.upper.T}, "
-          f"beta upper {a.beta['upper']:.4f} lower {a.beta['lower']:.4f}")
-    print(f"warnings: {a.warnings}")
-    for part in ("upper", "lower"):
-        ks = a.keyframes(part)
-        r = rep[part]
-        print(f"  {part}: K = {len(ks.frames)} {list(ks.frames)}; W {ks.well.mean():.1%} J {ks.interp.mean():.1%}; "
-              f"(a) beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
-              f"median {r['median_px']:.1f} px")
-    r = rep["both"]
-    print(f"  all joints: beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
-          f"median frame-keyframe distance {r['median_px']:.1f} px "
-          f"(person ~{np.median(truth['height_px']):.0f} px tall)")
-    print(f"(b) frames to annotate: {len(a.keyframe_frames())} of {N} = {a.annotation_share():.2%}")
-
+    quality(args.scene, args.localise, args.alpha)
     if args.loop:
-        loop = LoopedFrames(src, args.loop)
-        n = len(loop)
-        print(f"speed on {n} frames ({N} looped {args.loop}x), truth localisation looped:")
-        loc = localisation_from_points(np.tile(truth["joints_2d"][:, 0], (args.loop, 1)),
-                                       np.tile(truth["feet_2d"], (args.loop, 1, 1)), src.size)
-        regions = learn_regions(src.read(0), setup)
-        t_dec = t_feat = 0.0
-        frames = []
-        for i in range(n):
-            t0 = time.perf_counter()
-            img = loop.read(i)
-            t1 = time.perf_counter()
-            frames.append(extract_edgels(img, regions, loc.head[i], loc.feet[i]))
-            t_feat += time.perf_counter() - t1
-            t_dec += t1 - t0
-        es = EdgelSet.pack(frames)
-        print(f"  features: {t_feat / n * 1e3:.2f} ms/frame (+ PNG decode {t_dec / n * 1e3:.2f} ms/frame), "
-              f"{es.counts().mean():.0f} edge elements/frame")
-        for m in (n // 4, n // 2, n):
-            sub = EdgelSet.pack([es[i] for i in range(m)])
-            t0 = time.perf_counter()
-            count, total, cnt = directed_sums(sub, regions.n_regions)
-            mats = [combine(count[p], total[p], cnt[p]) for p in range(2)]
-            del count, total
-            t1 = time.perf_counter()
-            Ds = []
-            for A, B, C in mats:
-                Ds.append(smooth(C, choose_beta(C, fps=src.fps)))
-            t2 = time.perf_counter()
-            print(f"  N = {m}: A, B, C both parts {t1 - t0:.2f} s; D both parts {t2 - t1:.2f} s")
-        t0 = time.perf_counter()
-        for D in Ds:
-            select_keyframes(D, alpha=args.alpha, fps=src.fps)
-        print(f"  keyframe selection, both parts, N = {n}: {time.perf_counter() - t0:.2f} s")
-        del mats, Ds
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            a = analyse(loop, setup, cache_dir=tmp, alpha=args.alpha, localisation=loc)
-            print(f"  analyse end-to-end (truth localisation; decode, features, matrices, keyframes, "
-                  f"pictures): {time.perf_counter() - t0:.1f} s, {len(a.keyframe_frames())} keyframes")
-        print(f"  peak memory (max RSS of this process): {_maxrss_mb():.0f} MB")
-        per = 4 * 18000 ** 2 / 2 ** 30
-        print(f"  at N = 18000 one N x N float32 matrix is {per:.2f} GiB: A, B, C, D x 2 parts = {8 * per:.1f} GiB "
-              f"on disk (memory-mapped on load), plus {4 * per:.1f} GiB of directed sums while computing")
+        speed(args.scene, args.loop, args.alpha)
     return 0
 
 

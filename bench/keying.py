@@ -2,7 +2,9 @@
 
 Run by hand: ``.venv/bin/python -m bench.keying [--frames 1800] [--repeat 3]``.  Prints the
 time to build the armature and to key it densely (4 quaternion curves per bone plus the
-root location and the confidence curves), and the sparse variant, on a constructed motion.
+root location and the confidence curves), and the sparse variant, on a constructed motion
+that carries ``link_quats`` as reconstruct() results do; then the extra time a result
+without them costs (the engine's link_quaternions, sequential over frames).
 """
 import argparse
 import importlib.util
@@ -53,6 +55,10 @@ def main(argv=None) -> int:
     obj = armature.build_armature(bpy.context, lengths)
     print(f"build armature + body: {time.perf_counter() - t0:.3f} s")
     quiet = lambda *a: None  # noqa: E731
+    from keypose.engine.interpolate import link_quaternions
+    t0 = time.perf_counter()
+    result["link_quats"] = link_quaternions(result["joints_3d"])
+    fallback = time.perf_counter() - t0
     for mode in ("DENSE", "SPARSE"):
         times = []
         for _ in range(args.repeat):
@@ -61,6 +67,7 @@ def main(argv=None) -> int:
             times.append(time.perf_counter() - t0)
         print(f"key {mode.lower():6s} {args.frames} frames x {len(lengths)} bones: best {min(times):.3f} s, "
               f"median {np.median(times):.3f} s, {info['keys']} keys")
+    print(f"without link_quats: + {fallback:.3f} s to derive them (engine.interpolate.link_quaternions)")
     keypose.unregister()
     return 0
 

@@ -69,7 +69,7 @@ def run(scene=None, setup_frame: int = 0, loop: int = 1, log=print) -> dict:
     images = [img for _, img in src]  # decoding apart, so detection is timed on its own
     t_decode, c_decode = time.perf_counter() - t0, time.process_time() - c0
     model = L.learn_head_feet(images[setup_frame], setup)
-    follow = L._Follower(setup, model.height, src.fps, src.size)
+    follow = L._Follower(model, src.fps, src.size)
     cands, windowed = [], 0
     t0, c0 = time.perf_counter(), time.process_time()
     for img in images:

@@ -163,11 +163,13 @@ def main(argv=None):
         src = src if src < n else 2 * n - 1 - src
         k = ann.index_of(int(src))
         ann6.set_keyframe(int(f), ann.joints[k], ann.depth[k])
+    import os
     for solver in ("paper", "lsq"):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         reconstruct(loop, np.ones((len(loop), J)), ks6, ann6, solver=solver, fps=fps)
-        print(f"speed/{solver}: {len(loop)} frames in {time.perf_counter() - t0:.2f} s "
-              f"(lift + interpolation + refinement + link rotations)")
+        print(f"speed/{solver}: {len(loop)} frames in {time.perf_counter() - t0:.2f} s wall, "
+              f"{time.process_time() - c0:.2f} s CPU (lift + interpolation + refinement + link rotations; "
+              f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return 0
 
 

@@ -140,9 +140,8 @@ def _hash(*parts) -> str:
 def _video_identity(source) -> list:
     """Names, sizes and modification times of the files behind a source."""
     path = Path(getattr(source, "path", ""))
-    files = getattr(source, "_files", None)
-    if files is not None:
-        picked = files[source.start:source.start + len(source)]
+    if hasattr(source, "file"):  # a folder of images: every file counts
+        picked = [source.file(i) for i in range(len(source))]
     else:
         picked = [path]
     ident = []

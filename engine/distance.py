@@ -51,7 +51,7 @@ plus a hand; a contour displaced further belongs to a different pose."""
 N_BINS = 8
 MAX_ANGLE_DEG = 45.0
 PARTS = ("upper", "lower")
-_BLOCK_BYTES = 96 << 20  # dense block of target maps per product: bounded memory whatever N
+_BLOCK_BYTES = 16 << 20  # per block of target frames: bounded memory whatever N
 
 
 def _grid_shape():
@@ -104,10 +104,14 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
     gx, gy, inside = _cells(pts)
     pts, frame, labels, part, gx, gy = (a[inside] for a in (pts, frame, labels, part, gx, gy))
     ang = _angles(tan[inside])
+    if gx.size:
+        # Only the cells some element occupies matter (queries and edges alike): crop the grid
+        # to their bounding box, typically a third of the generous full extent.
+        gx, gy = gx - gx.min(), gy - gy.min()
+        hg, wg = int(gy.max()) + 1, int(gx.max()) + 1
     width = 2 * np.pi / N_BINS
     qbin = np.round(ang / width).astype(np.int64) % N_BINS     # nearest bin centre k * width
     cell = gy * wg + gx
-    P = R * N_BINS * hg * wg
     qcol = (labels * N_BINS + qbin) * (hg * wg) + cell
 
     count = np.zeros((2, N, N), np.float32)
@@ -132,6 +136,10 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
     tau_cells = TAU * GRID
     pad = int(np.ceil(tau_cells)) + 1  # rows between stacked tiles: no map sees another's edges
     tiles = R * N_BINS
+    # Column (label, bin, y, x) -> position in the padded tile stack of one frame.
+    tile_of, cell_of = np.divmod(used, hg * wg)
+    used_padded = tile_of * ((hg + pad) * wg) + cell_of
+    # Small blocks keep the distance transform's working set in cache (it is memory-bound).
     nj = int(max(1, min(N, _BLOCK_BYTES // (4 * max(len(used) * 2, tiles * (hg + pad) * wg)))))
     for j0 in range(0, N, nj):
         j1 = min(N, j0 + nj)
@@ -140,7 +148,7 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
         s = slice(t_start[j0], t_start[j1])
         mosaic[t_frame[s] - j0, t_tile[s], t_y[s], t_x[s]] = 0
         dt = cv2.distanceTransform(mosaic.reshape(-1, wg), cv2.DIST_L2, cv2.DIST_MASK_5)
-        dt = dt.reshape(m, tiles, hg + pad, wg)[:, :, :hg, :].reshape(m, P)[:, used]  # (m, P_used)
+        dt = dt.reshape(m, -1)[:, used_padded]  # (m, P_used)
         matched = dt < tau_cells
         V = np.empty((len(used), 2 * m), np.float32)
         V[:, :m] = matched.T

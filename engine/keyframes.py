@@ -24,7 +24,7 @@ from . import EngineError
 REFERENCE_FPS = 25.0
 """The frame rate at which the paper's T = 10 was set."""
 REFERENCE_T = 10
-_CHUNK_ELEMENTS = 1 << 22  # candidate rows x N per vectorised block: bounded memory for large N
+_CHUNK_ELEMENTS = 1 << 22  # rows x N of D compared with beta at a time: bounded memory for large N
 
 
 @dataclass
@@ -180,11 +180,69 @@ def _prev_next(W: np.ndarray):
     return prev, nxt
 
 
-def _cost_rows(W: np.ndarray) -> np.ndarray:
-    """(R,) cost C_K of equation (2) for each row of W (R, N), ends as in the module docstring."""
-    prev, nxt = _prev_next(W)
-    # sum_i (i - prev_i) + (next_i - i) = sum_i (next_i - prev_i)
-    return (nxt.astype(np.int64) - prev).sum(axis=1)
+def _gap_cost(W: np.ndarray) -> int:
+    """C_K of equation (2) for one W (N,), from its gaps.
+
+    With ``w`` the sorted frames of W between the virtual ends -1 and N and ``g`` the gaps
+    between consecutive ones, the frames strictly inside a gap each cost ``g`` and a frame of W
+    costs its two gaps, so ``C = sum(g**2) + N + 1 - g_first - g_last``.
+    """
+    n = W.shape[0]
+    w = np.concatenate([[-1], np.flatnonzero(W), [n]])
+    g = np.diff(w).astype(np.int64)
+    return int((g * g).sum() + n + 1 - g[0] - g[-1])
+
+
+def _neighbours(D: np.ndarray, beta: float, valid: np.ndarray):
+    """(row, col) of every ``D(k, i) < beta`` with i valid, plus (k, k); sorted by row then col."""
+    n = D.shape[0]
+    rows, cols = [], []
+    block = max(1, _CHUNK_ELEMENTS // n)
+    for start in range(0, n, block):
+        near = (D[start:start + block] < beta) & valid
+        near[np.arange(near.shape[0]), np.arange(start, start + near.shape[0])] = True
+        r, c = np.nonzero(near)
+        rows.append(r + start)
+        cols.append(c)
+    return np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64)
+
+
+def _candidate_costs(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int, cost: int) -> np.ndarray:
+    """C_K of W plus each candidate's frames, for all candidates at once, from the gaps they split.
+
+    Only frames not yet in W change anything: each lands in a gap ``(a, b)`` of the current W
+    and the gap's ``g**2`` is replaced by the squares of its pieces (with the end terms of
+    :func:`_gap_cost` updated when the gap is the first or last).  O(number of entries).
+
+    Returns
+    -------
+    ndarray of shape (n_rows,), int64
+    """
+    n = W.shape[0]
+    new = ~W[cols]
+    r, c = rows[new], cols[new]
+    out = np.full(n_rows, cost, np.int64)
+    if r.size == 0:
+        return out
+    w = np.concatenate([[-1], np.flatnonzero(W), [n]]).astype(np.int64)
+    gi = np.searchsorted(w, c)                     # c lies in the gap (w[gi - 1], w[gi])
+    key = r * len(w) + gi
+    start = np.ones(r.size, bool)
+    start[1:] = key[1:] != key[:-1]
+    end = np.ones(r.size, bool)
+    end[:-1] = start[1:]
+    a, b = w[gi - 1], w[gi]
+    left = np.where(start, c - a, np.diff(c, prepend=0))   # piece ending at c
+    right = b - c                                          # last piece of the gap (used at ends)
+    g = b - a
+    delta = np.bincount(r, weights=(left * left).astype(np.float64), minlength=n_rows)
+    delta += np.bincount(r[end], weights=(right[end] ** 2 - g[end] ** 2).astype(np.float64), minlength=n_rows)
+    # End terms: -g_first - g_last change when the first / last gap is split.
+    first = start & (gi == 1)
+    last = end & (gi == len(w) - 1)
+    delta -= np.bincount(r[first], weights=(left[first] - g[first]).astype(np.float64), minlength=n_rows)
+    delta -= np.bincount(r[last], weights=(right[last] - g[last]).astype(np.float64), minlength=n_rows)
+    return out + np.rint(delta).astype(np.int64)
 
 
 def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
@@ -225,9 +283,9 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
 
     Notes
     -----
-    Each step evaluates every candidate at once: ``W_K | (D[k] < beta)`` for all k, then the
-    nearest well-represented frame before/after each frame by running max/min along rows.  That
-    is O(N^2) per keyframe, in row blocks so memory stays bounded.  Ties go to the lowest frame.
+    Each step evaluates every candidate at once from the gaps of W its frames would split
+    (:func:`_candidate_costs`): O(number of pairs with ``D < beta``) per keyframe, not O(N^2).
+    Ties go to the lowest frame.
     A keyframe always well-represents itself, so every step grows W and the loop ends after at
     most N steps.
     """
@@ -249,30 +307,23 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     need = min(need, int((valid | _interpolatable(valid, T)).sum()))
     barred = ~valid
 
+    # Who each candidate would well-represent: sparse rows of D < beta (valid frames, itself).
+    rows, cols = _neighbours(D, beta, valid)
     W = np.zeros(n, bool)
     chosen: list[int] = []
-    cost = float(n) * (n + 1)
-    block = max(1, _CHUNK_ELEMENTS // n)
-    diag = np.arange(n)
+    cost = _gap_cost(W)
     while True:
         covered = int((W | _interpolatable(W, T)).sum())
         report(progress, min(covered, need), need, "keyframes")
         if covered >= need:
             break
-        best_cost, best_k = None, -1
-        for start in range(0, n, block):
-            rows = slice(start, min(start + block, n))
-            cand = ((D[rows] < beta) & valid) | W
-            cand[diag[rows] - start, diag[rows]] = True  # a keyframe represents itself
-            c = _cost_rows(cand)
-            c[np.isin(diag[rows], chosen) | barred[rows]] = np.iinfo(np.int64).max
-            j = int(np.argmin(c))
-            if best_cost is None or c[j] < best_cost:
-                best_cost, best_k = int(c[j]), start + j
+        c = _candidate_costs(rows, cols, W, n, cost)
+        c[chosen] = np.iinfo(np.int64).max
+        c[barred] = np.iinfo(np.int64).max
+        best_k = int(np.argmin(c))
         chosen.append(best_k)
-        W |= (D[best_k] < beta) & valid
-        W[best_k] = True
-        cost = float(best_cost)
+        W[cols[rows == best_k]] = True
+        cost = int(c[best_k])
 
     frames = np.array(sorted(chosen), dtype=np.int64)
     assign = np.argmin(D[frames], axis=0).astype(np.int64)
@@ -284,5 +335,5 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
         near = np.where((prev >= 0) & ((nxt >= n) | (idx - prev <= nxt - idx)), prev, nxt)
         assign[barred] = assign[near[barred]]
     return KeyframeSet(frames=frames, assign=assign, well=W.copy(), interp=_interpolatable(W, T),
-                       beta=beta, cost=cost, T=T, alpha=float(alpha),
+                       beta=beta, cost=float(cost), T=T, alpha=float(alpha),
                        order=np.array(chosen, dtype=np.int64))

@@ -34,7 +34,7 @@ from scipy import ndimage
 from . import EngineError
 from .annotations import SETUP_MARKS
 from .fileio import atomic_savez
-from .frst import radial_symmetry
+from .frst import symmetry_per_radius
 from .progress import report
 
 VERSION = 1
@@ -57,6 +57,7 @@ FOOT_RADIUS_WORK = 4.0
 SIGMA_HEAD = 0.04
 SIGMA_FOOT = 0.06
 DAMPING = 0.8        # share of the last velocity expected to go on (feet stop abruptly)
+VELOCITY_MEMORY = 0.5  # exponential smoothing of the velocity, per frame
 TAU = 3.0            # the motion cost saturates at 3 sigma (truncated quadratic)
 MISS_SCORE = 0.15    # a candidate weaker than this share of the set-up response is worth
                      # less than declaring the target missing for that frame
@@ -74,7 +75,8 @@ class HeadFeetModel:
     Attributes
     ----------
     head_hist, feet_hist : ndarray of shape (BL, BA, BB), float32
-        P(target | Lab colour) in [0, 255], the target patch against the rest of the frame.
+        P(target | Lab colour) in [0, 255]: the marked patch against the rest of the frame
+        and the rest of the subject.
     height : float
         Person's image height H (px) at the set-up frame.
     head_ref, feet_ref : float
@@ -83,6 +85,9 @@ class HeadFeetModel:
     setup : dict
         ``{"frame", "head", "l_foot", "r_foot"}`` as given.
     image_size : tuple (w, h)
+    head_size : float
+        Radius of the head's symmetry peak over the person's height at the set-up frame:
+        later frames read the person's scale off their head's radius with it.
     """
     head_hist: np.ndarray
     feet_hist: np.ndarray
@@ -91,6 +96,7 @@ class HeadFeetModel:
     feet_ref: float
     setup: dict
     image_size: tuple
+    head_size: float = np.nan
 
 
 @dataclass
@@ -107,6 +113,8 @@ class FrameCandidates:
         Person's image height H (px) used for this frame.
     window : ndarray of shape (4,)
         x0, y0, x1, y1 of the searched region.
+    head_size : ndarray of shape (K,), optional
+        Radius (px) at which each head candidate's symmetry peaks; NaN where unknown.
     """
     head: np.ndarray
     head_score: np.ndarray
@@ -114,12 +122,13 @@ class FrameCandidates:
     feet_score: np.ndarray
     scale: float
     window: np.ndarray
+    head_size: Optional[np.ndarray] = None
 
     @classmethod
     def empty(cls, scale: float, k: int = N_CANDIDATES) -> "FrameCandidates":
         """No candidates (a frame that failed to decode)."""
         nan = np.full((k, 2), np.nan)
-        return cls(nan, np.zeros(k), nan.copy(), np.zeros(k), float(scale), np.zeros(4))
+        return cls(nan, np.zeros(k), nan.copy(), np.zeros(k), float(scale), np.zeros(4), np.full(k, np.nan))
 
 
 @dataclass
@@ -292,10 +301,13 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
         pos, score = getattr(cand, name), getattr(cand, name + "_score")
         d = np.linalg.norm(pos[None, :, :] - marks[name][:, None, :], axis=2)  # (marks, K)
         near = np.where(d < radius, score[None, :], 0.0).max(axis=1)
-        if not np.all(near > 0):
+        if not np.any(near > 0):  # one foot merged into a line or the other foot is tolerated
             raise EngineError(f"set-up frame {setup['frame']}: no round {name}-coloured blob at the "
-                              f"marked {name} (check the marks sit on the {name})")
-        setattr(model, name + "_ref", float(near.mean()))
+                              f"marked {name}; check the marks sit on the {name}, or choose a set-up "
+                              f"frame where the {name} is in plain view")
+        setattr(model, name + "_ref", float(near[near > 0].mean()))
+        if name == "head":
+            model.head_size = float(cand.head_size[int(np.argmax(np.where(d[0] < radius, score, -1)))]) / height
     return model
 
 
@@ -324,6 +336,8 @@ def _peaks(S: np.ndarray, radius: float, k: int):
         x, y in S's pixels, k' <= k.
     value : ndarray of shape (k',)
         S at the maxima.
+    at : ndarray of shape (k', 2), int
+        x, y of the maxima before refinement.
     """
     size = 2 * max(int(round(radius)), 1) + 1
     S32 = S.astype(np.float32, copy=False)
@@ -331,7 +345,7 @@ def _peaks(S: np.ndarray, radius: float, k: int):
     is_peak = (S32 >= cv2.dilate(S32, np.ones((size, size), np.uint8))) & (S32 > 0)
     found = cv2.findNonZero(is_peak.view(np.uint8))
     if found is None:
-        return np.zeros((0, 2)), np.zeros(0)
+        return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), np.intp)
     xs, ys = found[:, 0, 0], found[:, 0, 1]
     order = np.argsort(-S32[ys, xs], kind="stable")[:k]
     xs, ys = xs[order], ys[order]
@@ -347,7 +361,34 @@ def _peaks(S: np.ndarray, radius: float, k: int):
         ok = ws > 0
         cx = np.where(ok, wx[iy, ix] / np.where(ok, ws, 1.0), cx)
         cy = np.where(ok, wy[iy, ix] / np.where(ok, ws, 1.0), cy)
-    return np.stack([cx, cy], axis=1), S32[ys, xs].astype(float)
+    return np.stack([cx, cy], axis=1), S32[ys, xs].astype(float), np.stack([xs, ys], axis=1).astype(np.intp)
+
+
+def _blob_radius(radii, values) -> np.ndarray:
+    """Radius at which each blob's symmetry peaks, from its response at a few radii.
+
+    Parameters
+    ----------
+    radii : sequence of R int
+    values : ndarray of shape (R, k)
+        Per-radius response at each blob's maximum.
+
+    Returns
+    -------
+    ndarray of shape (k,)
+        The vertex of a parabola through the responses over log-radius (the radii are
+        spaced by ratio), kept within the radii tried; the best radius where the
+        responses do not bend down.
+    """
+    r = np.log(np.asarray(radii, float))
+    v = np.asarray(values, float)
+    best = r[np.argmax(v, axis=0)]
+    if len(r) < 3:
+        return np.exp(best)
+    A = np.vander(r[:3], 3)                               # v = a r^2 + b r + c
+    a, b, _ = np.linalg.solve(A, v[:3])
+    vertex = np.where(a < 0, -b / np.where(a < 0, 2 * a, 1.0), best)
+    return np.exp(np.clip(vertex, r[0], r[-1]))
 
 
 def _pad(pos: np.ndarray, score: np.ndarray, k: int):
@@ -364,12 +405,14 @@ def _clip_box(box, w: int, h: int):
 
 
 def _blobs(image, box, hist, radius_px: float, shrink: float, ref: float, k: int):
-    """Top-k FRST blobs of one colour model inside ``box``: (k, 2) px and (k,) scores."""
+    """Top-k FRST blobs of one colour model inside ``box``.
+
+    Returns (k, 2) centres px, (k,) scores, (k,) radii px (NaN where absent)."""
     x0, y0, x1, y1 = box
     cw, ch = int(round((x1 - x0) / shrink)), int(round((y1 - y0) / shrink))
     radius = radius_px / shrink
     if min(cw, ch) < 2 * radius + 2:  # too small to hold the target: nothing to find
-        return _pad(np.zeros((0, 2)), np.zeros(0), k)
+        return (*_pad(np.zeros((0, 2)), np.zeros(0), k), np.full(k, np.nan))
     lab = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2Lab)
     # A 3-D numpy array would reach OpenCV as a 2-D many-channel Mat: wrap it as 3-D.
     bp = cv2.calcBackProject([lab], [0, 1, 2], cv2.Mat(hist, wrap_channels=False), _LAB_RANGES, scale=1)
@@ -377,11 +420,15 @@ def _blobs(image, box, hist, radius_px: float, shrink: float, ref: float, k: int
         bp = cv2.resize(bp, (cw, ch), interpolation=cv2.INTER_AREA)
     # Low-pass: speckle in the back-projection (noise, texture) must not vote.
     bp = cv2.GaussianBlur(bp.astype(np.float32), (0, 0), max(radius / 3, 0.5))
-    S = radial_symmetry(bp, _radii(radius), alpha=2.0, beta=0.1, mode="bright")
-    pos, score = _peaks(S, 1.5 * radius, k)
+    radii = _radii(radius)
+    per_radius = symmetry_per_radius(bp, radii, alpha=2.0, beta=0.1, mode="bright")
+    pos, score, at = _peaks(per_radius.mean(axis=0), 1.5 * radius, k)
+    size = _blob_radius(radii, per_radius[:, at[:, 1], at[:, 0]]) * shrink
     # Back to full-image pixels (pixel centres scale about their own centre).
     pos = (pos + 0.5) * [(x1 - x0) / cw, (y1 - y0) / ch] - 0.5 + [x0, y0]
-    return _pad(pos, score / ref, k)
+    sizes = np.full(k, np.nan)
+    sizes[:len(size)] = size[:k]
+    return (*_pad(pos, score / ref, k), sizes)
 
 
 def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float,
@@ -412,10 +459,10 @@ def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float
     shrink = max(1.0, FOOT_RADIUS * scale / FOOT_RADIUS_WORK)
     hb = _clip_box(window if head_window is None else head_window, w, h)
     fb = _clip_box(window if feet_window is None else feet_window, w, h)
-    head = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
-    feet = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
+    *head, head_size = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
+    *feet, _ = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
     union = np.array([min(hb[0], fb[0]), min(hb[1], fb[1]), max(hb[2], fb[2]), max(hb[3], fb[3])], float)
-    return FrameCandidates(*head, *feet, scale, union)
+    return FrameCandidates(*head, *feet, scale, union, head_size)
 
 
 # ---------------------------------------------------------------------------------------
@@ -485,7 +532,9 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
         back[t] = bp
         motion[t] = cost[bp, np.arange(S)]
         miss = np.isnan(X[:, :, 0])[:, :, None]
-        V = np.where(miss | keep_v, V[bp], (X - P[bp]) / ahead[bp])
+        # Velocity is smoothed over frames: one detection jumping inside a blob (two feet
+        # merging) must not read as motion, while a swing that lasts keeps its velocity.
+        V = np.where(miss | keep_v, V[bp], VELOCITY_MEMORY * V[bp] + (1 - VELOCITY_MEMORY) * (X - P[bp]) / ahead[bp])
         P = np.where(miss, P[bp], X)
         G = np.where(miss[:, :, 0], G[bp] + 1.0, 0.0)
     path = np.zeros(T, np.intp)
@@ -520,9 +569,10 @@ def _feet_states(cands: Sequence[FrameCandidates]):
                         np.full((T, 1), -np.log(MISS_SCORE))], axis=1)
     li, ri = _pair_index(K)
     pos = np.stack([feet[:, li], feet[:, ri]], axis=2)             # (T, S, 2, 2)
-    # Both feet on one candidate: feet side by side merge into one blob.  It costs half a
-    # 'missing', so two distinct good candidates are preferred and the motion decides.
-    unary = np.where((li == ri) & (li < K), u[:, li] - 0.5 * np.log(MISS_SCORE), u[:, li] + u[:, ri])
+    # Both feet on one candidate: feet side by side merge into one blob.  It costs a little
+    # less than the second foot going missing, so it is chosen only where the second foot's
+    # own motion leads onto the blob (within ~0.6 sigma), never as a cheap resting state.
+    unary = np.where((li == ri) & (li < K), u[:, li] - 0.8 * np.log(MISS_SCORE), u[:, li] + u[:, ri])
     scale = np.array([c.scale for c in cands])
     spread = np.linalg.norm(pos[:, :, 0] - pos[:, :, 1], axis=-1)  # NaN if one is missing
     unary = np.where(spread > MAX_FOOT_SPREAD * scale[:, None], np.inf, unary)
@@ -664,15 +714,16 @@ class _Follower:
     subject and the FRST radii at the subject's current scale.
     """
 
-    def __init__(self, setup: dict, height: float, fps: float, size):
+    def __init__(self, model: HeadFeetModel, fps: float, size):
+        setup = model.setup
         self.head = np.asarray(setup["head"], float)
         self.feet = np.array([setup["l_foot"], setup["r_foot"]], float)
-        self.height0 = height
-        self.scale = height
+        self.height0 = self.scale = model.height
+        self.head_size = model.head_size
         self.misses = LOST_GRACE  # start with a full-frame search
         self.per_frame = 30.0 / fps
         self.size = size
-        self.recent = deque(maxlen=max(int(round(2 * fps)), 5))  # ~2 s of height measurements
+        self.recent = deque(maxlen=max(int(round(fps)), 5))  # ~1 s of scale measurements
 
     def windows(self):
         """(head box, feet box) to search next, or (None, None) for the whole frame."""
@@ -718,11 +769,12 @@ class _Follower:
             self.feet = c.feet[[il, ir]]
         # The feet are searched under the head, so following the head is what matters.
         self.misses = 0 if ok_head else self.misses + 1
-        if ok_head and ok_feet:
-            self.recent.append(np.linalg.norm(self.head - self.feet.mean(0)) / HEAD_TO_FEET)
-            # Upright frames give the height; crouches shorten head-to-feet, so take a high
-            # quantile of the last ~2 s, and let it move at most 2% a frame (zoom is slow).
-            h = float(np.quantile(self.recent, 0.75))
+        size = c.head_size[kh] if c.head_size is not None else np.nan
+        if ok_head and np.isfinite(size) and self.head_size > 0:
+            # The head's size, unlike head-to-feet, does not shrink when the person crouches
+            # or bends: it gives the scale (median of ~1 s; a zoom moves < 2% a frame).
+            self.recent.append(size / self.head_size)
+            h = float(np.median(self.recent))
             self.scale = float(np.clip(h, self.scale * 0.98, self.scale * 1.02))
             self.scale = float(np.clip(self.scale, 0.6 * self.height0, 1.6 * self.height0))
 
@@ -794,7 +846,7 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
         if hit is not None:
             return hit
     model = learn_head_feet(source.read(frame), setup)
-    follow = _Follower(setup, model.height, source.fps, source.size)
+    follow = _Follower(model, source.fps, source.size)
     cands = []
     label = "localising head and feet"
     report(progress, 0, N, label)

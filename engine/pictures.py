@@ -12,7 +12,6 @@ Each returns the image and, given a path, writes it as PNG atomically.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import cv2
 import numpy as np

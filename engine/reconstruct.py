@@ -30,10 +30,12 @@ from .results import STATUS_NAMES, validate
 from .skeleton import J, JOINT_NAMES, ROOT
 
 SOLVERS = ("lsq", "paper", "none")
-CLICK_NOISE = 0.01
-"""Assumed click noise on keyframes (per coordinate) as a fraction of the figure's image
-height: a careful person clicks a joint within about 1% of the body's size (2 px on a
-150-200 px person), which :func:`engine.lift.lift` discounts when bounding the scale."""
+CLICK_NOISE = 0.02
+"""Assumed click noise on keyframes (standard deviation per coordinate) as a fraction of the
+figure's image height, which :func:`engine.lift.lift` discounts when bounding the scale.
+Where a joint centre lies inside a limb is itself uncertain by about a third of the limb's
+width, ~3 cm on a 1.7 m body (1.8%), and joints hidden behind the body are guessed; 2 px on
+a 150 px figure (the simulated annotator's visible joints) is 1.3%."""
 OUTLIER_FRAME_SHARE = 1.0 / 3.0
 """Share of a frame's 2D joints that must be rejected for the frame to count as replaced."""
 STATUS = {name: i for i, name in enumerate(STATUS_NAMES)}

@@ -31,9 +31,9 @@ Two solvers:
     smoothness-coupled system.  Solved in overlapping windows so cost and memory grow
     linearly with N.
 
-Smoothness, from principles: human movement has little power above about 6 Hz (D. A. Winter,
-Biomechanics and Motor Control of Human Movement, 4th ed., 2009, section 3.4.4, cut-offs for
-kinematic data).  The paper solver's filter is a 2nd-order Butterworth at that cut-off; the
+Smoothness, from principles: the joint trajectories of human movement have little power above
+about 6 Hz, the cut-off D. A. Winter recommends for low-pass filtering raw marker data of
+walking (Biomechanics and Motor Control of Human Movement, 4th ed., Wiley 2009).  The paper solver's filter is a 2nd-order Butterworth at that cut-off; the
 lsq smoothness weight is that of the Whittaker smoother with the same half-power frequency,
 ``lambda = 1 / (2 sin(pi fc / fs))**4``.
 
@@ -230,8 +230,8 @@ def _reset_lengths(joints, lengths):
     return forward_kinematics(joints[:, ROOT], link_directions(joints), lengths)
 
 
-def solve_paper(initial, joints_2d, confidence, lengths, fps=None, step=PAPER_STEP, tol=1e-5,
-                max_iter=2000, progress=None):
+def solve_paper(initial, joints_2d, confidence, lengths, fps=None, step=PAPER_STEP, tol=1e-3,
+                max_iter=500, progress=None):
     """The paper's Fig. 9 iteration (module docstring).
 
     Parameters
@@ -246,7 +246,10 @@ def solve_paper(initial, joints_2d, confidence, lengths, fps=None, step=PAPER_ST
     step : float
         lambda.
     tol : float
-        Stop when no joint moves more than ``tol * person height`` in an iteration.
+        Stop when no joint moves more than ``tol * person height`` in an iteration (0.1%:
+        under a pixel for any person under 1000 px tall).  The length reset lets depths
+        creep slowly afterwards (measured: 24 iterations to 1e-3, 550 to 1e-4, for a 0.1 px
+        gain), so a tighter tolerance costs far more than it brings.
     max_iter : int
     progress : callable, optional
 
@@ -473,8 +476,13 @@ def _robust_cost(r, n_data):
     return data + np.sum(r[n_data:] ** 2)
 
 
-def _levenberg_marquardt(prob, max_iter, tol=1e-5):
+def _levenberg_marquardt(prob, max_iter, tol=1e-2):
     """Minimise the robust cost of ``prob`` from zero: Levenberg-Marquardt with IRLS (Huber).
+
+    Stops when a step lowers the cost by less than ``tol`` (1%): from the smooth estimate
+    the cost falls ~8x in three steps and then creeps (measured on the 300-frame scene:
+    2e4 -> 9.4e3 -> 9.0e3 over steps 2-9) while the 3D error no longer improves, since what is
+    left is fitting 2D noise with depth changes the 2D cannot see.
 
     Each step solves the damped normal equations by a banded Cholesky factorisation
     (:func:`scipy.linalg.solveh_banded`): variables are stored frame by frame and every
@@ -522,7 +530,7 @@ def _levenberg_marquardt(prob, max_iter, tol=1e-5):
             break
         theta = theta + step
         done = cost - c_new < tol * cost
-        r, cost, mu = r_new, c_new, max(mu / 30.0, 1e-12)
+        r, cost, mu = r_new, c_new, max(mu / 10.0, 1e-12)
         if done:
             break
     return theta, it
@@ -536,7 +544,7 @@ def _solve_window(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref, max
 
 
 def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PRIOR_WEIGHT,
-              sigma_px=None, window=WINDOW, max_iter=20, start=None, progress=None):
+              sigma_px=None, window=WINDOW, max_iter=10, start=None, progress=None):
     """Least-squares fit of the skeleton to the 2D joints (module docstring).
 
     Parameters

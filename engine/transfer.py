@@ -53,6 +53,8 @@ OTHER_LINK_WEIGHT = 0.25
 OTHER_PART_WEIGHT = 0.25
 """Weight of an edge element of the other body part (its pose comes from another keyframe)."""
 ICP_ITERATIONS = 4
+CONVERGED = 0.1
+"""Re-matching stops once no joint's shift changes by more than this (px)."""
 VOTE_REACH = 0.16
 """Largest shift the consensus vote considers (twice the correspondence reach); 0 = start
 from the weighted median of nearest correspondences instead."""
@@ -73,6 +75,12 @@ AGREE = 0.04
 """Transfer/refinement disagreement at which confidence falls to exp(-1/2)."""
 MIN_HEIGHT_PX = 8.0
 """Below this head-to-feet height the subject cannot be transferred (a lost frame)."""
+
+KEYFRAMES_PER_FRAME = 3
+"""Keyframes combined per frame and body part: the assigned one and the next nearest in D.
+1 is the paper's method exactly; more average out the annotation errors of similar keyframes."""
+PRIOR_MIN = 0.05
+"""A further keyframe whose prior weight ``exp(-(d - d_assigned) / beta)`` is below this is skipped."""
 
 METHODS = ("copy", "transfer", "full")
 """``copy``: aligned keyframe joints; ``transfer``: plus edge translation; ``full``: plus refinement."""
@@ -478,10 +486,13 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
         np.add.at(bsum, gi, wt[:, None] * np.einsum("pab,pb->pa", nn, d))
         good = totals > 0
         Msum[~good] = np.eye(2)
-        shift = shift + np.linalg.solve(Msum, bsum[..., None])[..., 0]
+        step = np.linalg.solve(Msum, bsum[..., None])[..., 0]
+        shift = shift + step
         inlier = np.zeros(n)
         np.add.at(inlier, gi, wi * (np.abs(u) < 1))
         share = np.where(good, inlier / np.maximum(totals, 1e-12), 0.0)
+        if np.abs(step).max() < CONVERGED:
+            break  # every joint has settled (a tenth of a pixel at the usual sizes)
     return shift, np.clip(share, 0.0, 1.0)
 
 
@@ -586,6 +597,11 @@ def enforce_limb_ratios(joints: np.ndarray, target: np.ndarray, confidence: np.n
     """
     x = np.array(joints, float)
     target = np.asarray(target, float)
+    with np.errstate(invalid="ignore"):
+        length = np.linalg.norm(x[LINKS[:, 1]] - x[LINKS[:, 0]], axis=1)
+        out = (length < target * (1 - tolerance)) | (length > target * (1 + tolerance))
+    if not out.any():
+        return x  # the common case: every link already within its band
     doubt = 1.0 - np.clip(np.asarray(confidence, float), 0.0, 1.0) + 1e-3
     for _ in range(iterations):
         moved = False
@@ -682,14 +698,25 @@ def transfer_part(model: KeyframeModel, joint_ids, frame_image: Optional[np.ndar
     return pos, conf, target
 
 
-def transfer_frame(upper: Optional[KeyframeModel], lower: Optional[KeyframeModel],
-                   frame_image: Optional[np.ndarray], frame_edgels, head, feet,
+def _as_candidates(models) -> list:
+    """None, a KeyframeModel, or a sequence of ``(KeyframeModel, prior)`` -> list of pairs."""
+    if models is None:
+        return []
+    if isinstance(models, KeyframeModel):
+        return [(models, 1.0)]
+    return [(m, float(w)) for m, w in models if m is not None and w > 0]
+
+
+def transfer_frame(upper, lower, frame_image: Optional[np.ndarray], frame_edgels, head, feet,
                    method: str = "full", enforce: bool = True):
     """All joints of one frame: upper body from ``upper``, lower body from ``lower``.
 
     Parameters
     ----------
-    upper, lower : KeyframeModel or None
+    upper, lower : KeyframeModel, sequence of (KeyframeModel, prior), or None
+        The keyframe(s) of each body part.  With several, each joint is the weighted mean of
+        the keyframes' transfers, weights ``prior * confidence`` (independent annotation
+        errors of similar keyframes average out); the first keyframe gives the limb lengths.
         None (no annotated keyframe) leaves that part missing.
     frame_image : ndarray of shape (H, W, 3), uint8, or None
     frame_edgels : edge elements of the frame (``points``, ``tangents``, ``labels``) or
@@ -712,12 +739,24 @@ def transfer_frame(upper: Optional[KeyframeModel], lower: Optional[KeyframeModel
     if frame_edgels is not None and not isinstance(frame_edgels, FrameEdgels):
         frame_edgels = FrameEdgels(frame_edgels)
     child_part = _PART_OF_JOINT[LINKS[:, 1]]
-    for part, (model, ids) in enumerate(((upper, UPPER_BODY), (lower, LOWER_BODY))):
-        if model is None:
+    for part, (models, ids) in enumerate(((upper, UPPER_BODY), (lower, LOWER_BODY))):
+        cands = _as_candidates(models)
+        if not cands:
             continue
-        pos, c, t = transfer_part(model, ids, frame_image, frame_edgels, head, feet, method)
-        joints[ids], conf[ids] = pos, c
-        target[child_part == part] = t[child_part == part]
+        wsum = np.zeros(ids.size)
+        xsum = np.zeros((ids.size, 2))
+        csum = np.zeros(ids.size)
+        for r, (model, prior) in enumerate(cands):
+            pos, c, t = transfer_part(model, ids, frame_image, frame_edgels, head, feet, method)
+            if r == 0:
+                target[child_part == part] = t[child_part == part]
+            w = prior * c                      # c is 0 exactly where pos is NaN
+            wsum += w
+            xsum += w[:, None] * np.nan_to_num(pos)
+            csum += w * c
+        have = wsum > 0
+        joints[ids[have]] = xsum[have] / wsum[have, None]
+        conf[ids[have]] = csum[have] / wsum[have]
     if method == "full" and enforce:
         joints = enforce_limb_ratios(joints, target, conf)
     if frame_image is not None:
@@ -791,8 +830,50 @@ def build_models(source, frames, annotations, head, feet, lost, edgels_of) -> di
     return models
 
 
+def candidate_keyframes(kset, D, n_keyframes: int):
+    """The keyframes each frame draws on, with their prior weights.
+
+    Parameters
+    ----------
+    kset : KeyframeSet
+        ``frames (K,)``, ``assign (N,)``, ``beta``.
+    D : ndarray of shape (N, N) or None
+        The part's distance matrix; None (or ``n_keyframes == 1``) gives the assigned keyframe only.
+    n_keyframes : int
+
+    Returns
+    -------
+    frames : ndarray of shape (N, R), int
+        Keyframe frame numbers, the assigned one first, then by increasing ``D(k, i)``.
+    prior : ndarray of shape (N, R)
+        ``exp(-(D(k, i) - D(assigned, i)) / beta)`` clipped to [0, 1]; 1 for the assigned one,
+        0 where a frame has fewer candidates.
+    """
+    frames = np.asarray(kset.frames, np.int64)
+    assign = np.asarray(kset.assign, np.int64)
+    n = assign.size
+    R = int(max(1, min(n_keyframes, frames.size)))
+    if D is None or R == 1:
+        return frames[assign][:, None], np.ones((n, 1))
+    Dk = np.asarray(D[frames], np.float64)                       # (K, N): only keyframe rows
+    # Rank the non-assigned keyframes by distance per frame (vectorised): push the assigned
+    # keyframe to the end by giving it +inf distance.
+    cols = np.arange(n)
+    Dm = Dk.copy()
+    Dm[assign, cols] = np.inf
+    rest = np.argsort(Dm, axis=0, kind="stable")[:R - 1]         # (R-1, N)
+    idx = np.vstack([assign[None], rest]).T                       # (N, R)
+    d = Dk[idx, cols[:, None]]
+    beta = float(kset.beta) if np.isfinite(kset.beta) and kset.beta > 0 else 1.0
+    prior = np.clip(np.exp(-(d - d[:, :1]) / beta), 0.0, 1.0)
+    prior[~np.isfinite(prior)] = 0.0
+    prior[:, 0] = 1.0
+    return frames[idx], prior
+
+
 def transfer_arrays(source, head, feet, lost, upper, lower, annotations, edgels_of,
-                    method: str = "full", enforce: bool = True, progress=None):
+                    method: str = "full", enforce: bool = True, progress=None,
+                    distances=None, keyframes_per_frame: int = 1):
     """:func:`transfer` on explicit arrays (what :func:`transfer` reads from an Analysis).
 
     Parameters
@@ -814,6 +895,10 @@ def transfer_arrays(source, head, feet, lost, upper, lower, annotations, edgels_
         Enforce the limb ratios in ``"full"``.
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
+    distances : dict, optional
+        ``{"upper": D, "lower": D}``, (N, N) distance matrices, for ``keyframes_per_frame > 1``.
+    keyframes_per_frame : int
+        See :data:`KEYFRAMES_PER_FRAME` and :func:`candidate_keyframes`.
 
     Returns
     -------
@@ -848,18 +933,24 @@ def transfer_arrays(source, head, feet, lost, upper, lower, annotations, edgels_
     per_frame = {}
     for name, kset in sets.items():
         if kset is None:
-            per_frame[name] = np.full(n, -1, np.int64)
+            per_frame[name] = (np.full((n, 1), -1, np.int64), np.zeros((n, 1)))
         else:
-            per_frame[name] = np.asarray(kset.frames, np.int64)[np.asarray(kset.assign, np.int64)]
+            D = None if distances is None else distances.get(name)
+            if D is not None and np.shape(D) != (n, n):
+                raise EngineError(f"{name} distance matrix has shape {np.shape(D)}, the video has {n} frames")
+            per_frame[name] = candidate_keyframes(kset, D, keyframes_per_frame)
 
     joints_2d = np.full((n, J, 2), np.nan)
     confidence = np.zeros((n, J))
     need_edgels = method != "copy"
     for i, image in source:
         if image is not None and not lost[i]:
-            mu = models.get(int(per_frame["upper"][i]))
-            ml = models.get(int(per_frame["lower"][i]))
-            if mu is not None or ml is not None:
+            mu, ml = ([(models.get(int(k)), w) for k, w in zip(per_frame[p][0][i], per_frame[p][1][i])
+                       if w >= PRIOR_MIN] for p in ("upper", "lower"))
+            # The assigned keyframe must be usable; the others only add to it.
+            mu = [c for c in mu if c[0] is not None] if mu and mu[0][0] is not None else []
+            ml = [c for c in ml if c[0] is not None] if ml and ml[0][0] is not None else []
+            if mu or ml:
                 edg = edgels_of(i, image) if need_edgels else None
                 joints_2d[i], confidence[i] = transfer_frame(mu, ml, image, edg, head[i], feet[i],
                                                              method=method, enforce=enforce)
@@ -947,7 +1038,8 @@ def _from_analysis(analysis, source):
         (lambda i, image: analysis.frame_edgels(i))
 
 
-def transfer(source, analysis, annotations, progress=None, method: str = "full"):
+def transfer(source, analysis, annotations, progress=None, method: str = "full",
+             keyframes_per_frame: int = KEYFRAMES_PER_FRAME):
     """2D joints on every frame from the annotated keyframes (paper section 5).
 
     Parameters
@@ -962,6 +1054,11 @@ def transfer(source, analysis, annotations, progress=None, method: str = "full")
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
     method : {"copy", "transfer", "full"}
         ``"full"`` is the method; the others stop early (to measure what each step adds).
+    keyframes_per_frame : int
+        Each body part is transferred from the keyframe assigned to the frame and, beyond the
+        paper, from up to ``keyframes_per_frame - 1`` further keyframes nearest in the part's
+        D, combined with weights ``exp(-(d - d_assigned) / beta) * confidence``
+        (:func:`candidate_keyframes`, :func:`transfer_frame`); 1 = the paper exactly.
 
     Returns
     -------
@@ -980,8 +1077,10 @@ def transfer(source, analysis, annotations, progress=None, method: str = "full")
         the keyframes is annotated (the message lists them).
     """
     head, feet, missing, edgels_of = _from_analysis(analysis, source)
+    distances = {p: analysis.matrices[p]["D"] for p in ("upper", "lower")}
     return transfer_arrays(source, head, feet, missing, analysis.upper, analysis.lower, annotations,
-                           edgels_of, method=method, progress=progress)
+                           edgels_of, method=method, progress=progress, distances=distances,
+                           keyframes_per_frame=keyframes_per_frame)
 
 
 def propose(frame: int, source, analysis, annotations):

@@ -380,7 +380,7 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         obj.data.vertices.foreach_get("co", v)
         local_verts.append(np.c_[v.reshape(-1, 3), np.ones(len(v) // 3)])
 
-    # Pass 1 over every BVH frame (so any --fps or --frames sees the same world): which
+    # Pass 1 over the whole clip (so any --fps or --frames sees the same world): which
     # way the player faces, where they stand, how low the body gets.
     dg = bpy.context.evaluated_depsgraph_get()
 
@@ -389,10 +389,14 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         return (_points(arm_ev, man.joint_spec["l_hip"], world),
                 _points(arm_ev, man.joint_spec["r_hip"], world))
 
-    n_clip = info.frames - 1
+    # BVH frames 2, 2 + stride, ...: about 30 samples per second of motion, a set fixed in
+    # BVH frames so it does not depend on the options.
+    stride = max(1, int(round(info.fps / 30.0)))
+    clip_frames = range(2, info.frames + 1, stride)
+    n_clip = len(clip_frames)
     pelvis, lateral, lowest = np.zeros((n_clip, 3)), np.zeros((n_clip, 3)), np.inf
-    for i in range(n_clip):
-        scene.frame_set(2 + i)
+    for i, frame in enumerate(clip_frames):
+        scene.frame_set(frame)
         lh, rh = hips(np.eye(4))
         pelvis[i], lateral[i] = 0.5 * (lh + rh), lh - rh
         for obj, v in zip(body, local_verts):
@@ -430,7 +434,7 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
     scene.frame_start, scene.frame_end = int(blender_frames[0]), int(np.ceil(blender_frames[-1]))
 
     J = skeleton.J
-    T = {k: np.zeros((n, J, 3)) for k in ("joints_world",)}
+    jw = np.zeros((n, J, 3))
     Ks = np.stack([cameras.intrinsics(f, w, h) for _, _, f in rigs])
     Rs = np.stack([R for R, _, _ in rigs])
     ts = np.stack([t for _, t, _ in rigs])
@@ -450,7 +454,7 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         arm_ev = arm.evaluated_get(dg)
         Mw = np.array(arm_ev.matrix_world)
         for j, name in enumerate(skeleton.JOINT_NAMES):
-            T["joints_world"][i, j] = _points(arm_ev, man.joint_spec[name], Mw)
+            jw[i, j] = _points(arm_ev, man.joint_spec[name], Mw)
         for k, spec in enumerate(man.shoe_spec):
             feet_w[i, k] = _points(arm_ev, [spec], Mw)
         for v, cam in enumerate(cams):
@@ -459,7 +463,7 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
                                 for o, lv in zip(body, local_verts)])
         _, px = cameras.project(verts[None], Ks[0, i:i + 1], Rs[0, i:i + 1], ts[0, i:i + 1])
         height_px[i] = px[0, :, 1].max() - px[0, :, 1].min()
-        visible[i] = _visibility(bpy, scene, dg, Rs[0, i], ts[0, i], T["joints_world"][i],
+        visible[i] = _visibility(bpy, scene, dg, Rs[0, i], ts[0, i], jw[i],
                                  man.joint_radius, own, body_names)
         if render:
             for v, (cam, d) in enumerate(((cam_main, main_dir), (cam_ref, ref_dir))):
@@ -474,13 +478,12 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
     if render and opts["mp4"]:
         _encode_mp4(bpy, out, n, fps, w, h)
 
-    jw = T["joints_world"]
-    cam, px = cameras.project(jw, Ks[0], Rs[0], ts[0])
+    cam_pts, px = cameras.project(jw, Ks[0], Rs[0], ts[0])
     cam_ref_pts, px_ref = cameras.project(jw, Ks[1], Rs[1], ts[1])
     _, feet_px = cameras.project(feet_w, Ks[0], Rs[0], ts[0])
     truth = dict(
         joint_names=np.array(skeleton.JOINT_NAMES), joints_world=jw,
-        joints_cam=cam, joints_cam_ref=cam_ref_pts, joints_2d=px, joints_2d_ref=px_ref,
+        joints_cam=cam_pts, joints_cam_ref=cam_ref_pts, joints_2d=px, joints_2d_ref=px_ref,
         visible=visible, K=Ks[0], R=Rs[0], t=ts[0], K_ref=Ks[1], R_ref=Rs[1], t_ref=ts[1],
         feet_2d=feet_px, height_px=height_px, fps=np.float64(fps), width=np.int64(w),
         height=np.int64(h), frames=np.arange(a, b), person_height=np.float64(man.height))

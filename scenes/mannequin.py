@@ -3,8 +3,8 @@
 Every body part is a rigid primitive (capsule, ellipsoid, sphere) parented to one bone of
 the imported armature, shaped around the joint positions of the *build pose* (frame 1 of
 the BVH, the prepended T-pose) and sized as fractions of the person's standing height
-(from the skeleton's own leg length, Winter's 0.491 H for hip-to-ankle), so any clip gets a
-mannequin of its own proportions.  Colours are flat and homogeneous, dressed like a tennis
+(estimated from the skeleton's own segment lengths, see :func:`stature`), so any clip gets
+a mannequin of its own proportions.  Colours are flat and homogeneous, dressed like a tennis
 player: skin arms and legs, dark hair, coloured shirt, dark shorts, white shoes.
 """
 from __future__ import annotations
@@ -17,12 +17,12 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from engine import skeleton
+from scenes import palette as P
 from scenes.palette import COLOURS, srgb_to_linear
 
 
-
 def stature(p: dict) -> float:
-    """Standing height from rigid segment lengths, which any pose shows unchanged: the median
+    """Standing height from segment lengths (the same in any pose, the spine nearly so): the median
     of the heights that the legs, the arms and the spine each imply through the
     anthropometric fractions of :func:`engine.skeleton.default_limb_lengths` (retargeted
     skeletons are often out of proportion, so no single segment is trusted)."""
@@ -290,9 +290,9 @@ def build_court(collection, mats: dict, centre_xy=(0.0, 0.0)):
     """Ground, a tennis court (ITF dimensions) and its lines; the player's mean position is
     at ``centre_xy`` just behind the near baseline, facing +y down the court."""
     cx, cy = centre_xy
-    length, doubles, singles = 23.77, 10.97, 8.23
-    y0 = cy + 0.4                              # near baseline 0.4 m in front of the player
-    service = 5.485                            # baseline to service line (11.885 - 6.40)
+    length, doubles, singles = P.COURT_LENGTH, P.COURT_DOUBLES, P.COURT_SINGLES
+    y0 = cy + P.BASELINE_Y                     # near baseline just in front of the player
+    service = P.SERVICE_FROM_BASELINE
 
     def quad(bm, x0, x1, ya, yb, z):
         vs = [bm.verts.new((x, y, z)) for x, y in ((x0, ya), (x1, ya), (x1, yb), (x0, yb))]
@@ -314,17 +314,17 @@ def build_court(collection, mats: dict, centre_xy=(0.0, 0.0)):
            obj("kp_court", mats["court"],
                lambda bm: quad(bm, cx - doubles / 2 - 1.5, cx + doubles / 2 + 1.5,
                                y0 - 3.0, y0 + length + 3.0, 0.004))]
-    w = 0.05
+    w = P.LINE_WIDTH
 
     def lines(bm):
-        z = 0.008
+        z = P.LINE_HEIGHT
         for x in (-doubles / 2, -singles / 2, singles / 2, doubles / 2):   # side lines
             quad(bm, cx + x - w / 2, cx + x + w / 2, y0, y0 + length, z)
-        for y, ww in ((0, 0.10), (length, 0.10)):                          # baselines
+        for y, ww in ((0, P.BASELINE_WIDTH), (length, P.BASELINE_WIDTH)):  # baselines
             quad(bm, cx - doubles / 2, cx + doubles / 2, y0 + y - ww / 2, y0 + y + ww / 2, z)
         for y in (service, length - service):                               # service lines
             quad(bm, cx - singles / 2, cx + singles / 2, y0 + y - w / 2, y0 + y + w / 2, z)
         quad(bm, cx - w / 2, cx + w / 2, y0 + service, y0 + length - service, z)  # centre
-        quad(bm, cx - w / 2, cx + w / 2, y0, y0 + 0.10, z)                  # centre mark
+        quad(bm, cx - w / 2, cx + w / 2, y0, y0 + P.BASELINE_WIDTH, z)      # centre mark
     out.append(obj("kp_lines", mats["lines"], lines))
     return out

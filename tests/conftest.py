@@ -49,13 +49,18 @@ def build_scene_cached(*args) -> Path:
     """Build (or reuse) the scene ``python -m scenes.build <args> --out <cache dir>``."""
     if importlib.util.find_spec("bpy") is None:     # find, don't import: no bpy state here
         _pytest.skip("needs the bpy wheel")
+    import fcntl
     args = tuple(str(a) for a in args)
     out = SCENE_CACHE / _scene_key(args)
-    if not (out / "COMPLETE").exists():
-        proc = _subprocess.run([sys.executable, "-m", "scenes.build", *args, "--out", str(out)],
-                               cwd=ROOT, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"scene build failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # one builder per scene: concurrent test sessions wait for it instead of racing
+    with open(out.parent / f"{out.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (out / "COMPLETE").exists():
+            proc = _subprocess.run([sys.executable, "-m", "scenes.build", *args, "--out", str(out)],
+                                   cwd=ROOT, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"scene build failed ({proc.returncode}): {proc.stderr[-2000:]}")
     return out
 
 

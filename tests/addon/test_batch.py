@@ -281,3 +281,38 @@ def test_phase_one_lists_the_keyframes_to_annotate(e2e, tmp_path):
     assert all(all(v is None for v in k["joints"].values()) for k in template["keyframes"])
     assert template["setup"] == doc["setup"]
     assert list(ann.parent.glob("ann.json.*.bak"))  # the file it replaced was backed up
+
+
+def test_a_frame_range_keeps_video_numbering_and_a_blend_camera_works(e2e, tmp_path):
+    """--frames 20:70 on the same scene, the reference camera taken from the first run's scene.blend."""
+    from keypose.engine import results
+    scene, first, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = tmp_path / "range"
+    r = _batch("--video", scene / "main", "--out", out, "--frames", "20:70", "--simulate-annotator",
+               scene / "truth.npz", "--reference-camera", first / "scene.blend", "--reference-video",
+               scene / "reference", "--verify-every", "10")
+    assert r.returncode == 0, r.stderr[-3000:]
+    result = results.load(out / "result.npz")
+    assert result["joints_3d"].shape[0] == 50 and int(result["first_frame"]) == 20
+    ann = annotations_io.load(out / "annotations.json")
+    # The file speaks the video's frame numbers, the result its own rows.
+    assert set(int(f) for f in ann.frames) == set(int(f) + 20 for f in result["annotated_frames"])
+    assert json.loads((out / "metrics.json").read_text())["frames"] == 50
+    assert len(list((out / "verify").glob("frame_*.png"))) == 5
+    assert (out / "verify" / "contact_sheet.png").exists()
+
+
+def test_ctrl_c_exits_130(small_scene, tmp_path):
+    import signal
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "addon.batch", "--video", str(small_scene / "main"),
+                             "--out", str(tmp_path / "out"), "--simulate-annotator", str(small_scene / "truth.npz"),
+                             "--no-render"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stderr.read(1)  # the first progress output: the run is inside a stage
+    assert first, "the batch printed no progress"
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == pipeline.EXIT_CANCELLED == 130, err[-2000:]
+    assert "cancelled" in err

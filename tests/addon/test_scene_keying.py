@@ -14,9 +14,11 @@ def truth_result(truth):
             "annotated_frames": np.arange(0, n, 15), "confidence": np.ones(truth["joints_2d"].shape[:2])}
 
 
-def test_truth_motion_through_the_fixed_transform(clip, truth):
+@pytest.mark.parametrize("mode", ["DENSE", "SPARSE"])
+def test_truth_motion_through_the_fixed_transform(clip, truth, mode):
+    """The truth's limbs stretch a little (a finer skeleton mapped to 15 joints): still exact."""
     result = truth_result(truth)
-    obj = operators.key_result(bpy.context, result, mode="DENSE")
+    obj = operators.key_result(bpy.context, result, mode=mode)
     M = armature.fixed_transform()
     height = np.ptp(truth["joints_world"][0, :, 2])
     n = len(result["joints_3d"])

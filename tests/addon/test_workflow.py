@@ -11,7 +11,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from keypose.addon import armature, operators, tracks  # noqa: E402
-from keypose.engine import annotate_sim, results  # noqa: E402
+from keypose.engine import annotate_sim, results, skeleton  # noqa: E402
 from keypose.engine.annotations import SETUP_MARKS  # noqa: E402
 from keypose.engine.skeleton import JOINT_INDEX, LINK_NAMES, LINKS  # noqa: E402
 
@@ -133,7 +133,8 @@ def test_propose_toggle_preview(clip, truth, cache_dir):
     s.use_custom_lengths = True
     s.limb_lengths[0] = 3.0
     assert bpy.ops.keypose.reset_lengths() == {'FINISHED'}
-    assert not s.use_custom_lengths and s.limb_lengths[0] == pytest.approx(0.818 * 1.7 - 0.53 * 1.7)
+    assert not s.use_custom_lengths
+    assert np.allclose(s.limb_lengths, skeleton.default_limb_lengths(), rtol=1e-6)   # the table
 
 
 def test_reconstruct_keys_the_result_and_exports(clip, truth, cache_dir, tmp_path):

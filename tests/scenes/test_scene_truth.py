@@ -81,6 +81,33 @@ def test_camera_frames_and_projection(truth):
         assert np.all(truth[px][:, head, 1] < truth[px][:, ankles, 1].min(axis=1))
 
 
+def test_pixel_convention_against_the_rendered_baseline(truth, small_scene):
+    """The court's near baseline, projected with the truth's K, R, t, runs through the
+    centre of the white band Blender drew (pixel centres at integer coordinates: a
+    half-pixel slip in the principal point would show as 0.5 px)."""
+    court = np.array(palette.COLOURS["court"][::-1], float)
+    white = np.array(palette.COLOURS["lines"][::-1], float)
+    xs = np.linspace(-palette.COURT_DOUBLES / 2, palette.COURT_DOUBLES / 2, 2000)
+    line = np.stack([xs, np.full_like(xs, palette.BASELINE_Y), np.full_like(xs, palette.LINE_HEIGHT)], 1)
+    width = int(truth["width"])
+    errors = []
+    for i in range(0, len(truth["K"]), 10):
+        img = cv2.imread(str(small_scene / "main" / f"{i:05d}.png")).astype(float)
+        cam = line @ truth["R"][i].T + truth["t"][i]
+        uv = cam @ truth["K"][i].T
+        uv = uv[:, :2] / uv[:, 2:]
+        person = truth["joints_2d"][i, :, 0]
+        for u in range(3, width - 3):
+            if person.min() - 15 < u < person.max() + 15 or not uv[0, 0] + 3 < u < uv[-1, 0] - 3:
+                continue
+            v = np.interp(u, uv[:, 0], uv[:, 1])
+            rows = np.arange(int(v) - 4, int(v) + 6)
+            share = np.clip((img[rows, u] - court) @ (white - court) / ((white - court) @ (white - court)), 0, 1)
+            errors.append((share * rows).sum() / share.sum() - v)
+    assert len(errors) > 500
+    assert abs(np.mean(errors)) < 0.25 and np.percentile(np.abs(errors), 95) < 0.5
+
+
 def test_joints_inside_rendered_silhouette_both_views(truth, small_scene):
     """Every projected joint lands on the person's pixels (1 px tolerance for edges)."""
     kernel = np.ones((3, 3), np.uint8)
@@ -159,3 +186,45 @@ def test_broadcast_camera_moves_and_reference_is_60_to_90_degrees_away(truth, sm
     assert np.all((dist > 15) & (dist < 25)) and np.all(centre[:, 2] > 3)
     info = json.loads((small_scene / "scene.json").read_text())
     assert info["options"]["camera"] == "broadcast" and info["frames"]["count"] == 120
+
+
+OPTIONS_SCENE = ("--bvh", "scenes/motion/cmu_002_07.bvh", "--frames", "40:52", "--size", "192x108",
+                 "--camera", "static", "--racket", "--noise", "4", "--mp4")
+
+
+def _court_residual(img):
+    lab, names = _labels(img)
+    court = lab == names.index("court")
+    return (img[court].astype(float) - palette.COLOURS["court"][::-1]).std()
+
+
+def test_options_racket_noise_mp4_static(scene_factory, small_scene):
+    scene = scene_factory(*OPTIONS_SCENE)
+    with np.load(scene / "truth.npz") as d:
+        t = {k: d[k] for k in d.files}
+    n = len(t["joints_2d"])
+    assert n == 12 and list(t["frames"]) == list(range(40, 52))
+    # static camera: one pose and one focal length for the whole clip
+    assert np.allclose(t["R"], t["R"][0]) and np.allclose(t["t"], t["t"][0])
+    assert np.allclose(t["K"], t["K"][0])
+    # the MP4 decodes with OpenCV, one frame per PNG, showing the same picture
+    cap = cv2.VideoCapture(str(scene / "main.mp4"))
+    decoded = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        decoded.append(frame)
+    assert len(decoded) == n
+    png = cv2.imread(str(scene / "main" / "00005.png"))
+    assert decoded[5].shape == png.shape
+    assert np.abs(decoded[5].astype(float) - png).mean() < 6
+    # seeded Gaussian noise of sigma 4 on the flat court; none without --noise
+    assert 3.0 < _court_residual(png) < 5.0
+    assert _court_residual(cv2.imread(str(small_scene / "main" / "00005.png"))) < 1.0
+    # the racket's strings show in the reference view
+    shown = 0
+    for i in range(n):
+        lab, names = _labels(cv2.imread(str(scene / "reference" / f"{i:05d}.png")))
+        shown += (lab == names.index("strings")).sum() > 5
+    assert shown >= n // 2
