@@ -17,14 +17,20 @@ def _interp_value(name: str) -> int:
     return bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[name].value
 
 
+def _ensure_channelbag(action, slot):
+    """Layer -> keyframe strip -> channelbag of ``slot`` (what bpy_extras.anim_utils does on 5.0)."""
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type='KEYFRAME')
+    return strip.channelbag(slot, ensure=True)
+
+
 class _Curves:
     """``new(data_path, index, group)`` / ``find`` / iteration over one ID's F-curves."""
 
     def __init__(self, action, owner, slot=None):
         self.action = action
         if _SLOTTED:
-            from bpy_extras import anim_utils
-            self._bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+            self._bag = _ensure_channelbag(action, slot)
             self._curves = self._bag.fcurves
         else:  # Blender 4.2 / 4.3
             self._bag = None

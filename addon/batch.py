@@ -173,7 +173,7 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
         keyed = dict(result, joints_3d=place_at_truth(result, truth))
     elif s.main_camera is not None and ref_camera.get("main") is not None and "scale" in result:
         keyed = dict(result, joints_3d=place_in_camera(result, ref_camera["main"][0]))
-    arm = operators.key_result(context, keyed, mode="DENSE", report=_report)
+    operators.key_result(context, keyed, mode="DENSE", report=_report)
     t["keying"] = time.monotonic() - t0
 
     if s.ref_camera is not None:
@@ -205,8 +205,11 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     (settings.out / "scene.blend1").unlink(missing_ok=True)
     paths["blend"] = blend
     t["blend"] = time.monotonic() - t0
-    del arm
     return paths
+
+
+def _note(message: str) -> None:
+    print(f"note: {message}", file=sys.stderr)
 
 
 def _report(level, message) -> None:
@@ -329,7 +332,7 @@ def main(argv=None) -> int:
     pipeline = _pipeline()
     try:
         settings = settings_from_args(args)
-        outcome = pipeline.run(settings, progress=StageProgress(), log=print, blender_steps=blender_steps)
+        outcome = pipeline.run(settings, progress=StageProgress(), log=_note, blender_steps=blender_steps)
     except pipeline.BatchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code

@@ -23,16 +23,28 @@ from . import armature, jobs, tracks
 # ----------------------------------------------------------------------------- helpers
 def stage(module: str, name: str):
     """The engine entry ``engine.<module>.<name>``, or None while that stage is not written."""
+    return _stage_lookup(module, name)[0]
+
+
+def _stage_lookup(module: str, name: str):
+    """``(entry or None, why not)``; an engine module that exists but fails to import says so."""
+    full = f"{__package__.rpartition('.')[0]}.engine.{module}"
     try:
-        mod = importlib.import_module(f"..engine.{module}", __package__)
-    except ImportError:
-        return None
-    return getattr(mod, name, None)
+        mod = importlib.import_module(full)
+    except ModuleNotFoundError as exc:
+        if exc.name == full:
+            return None, f"the engine stage engine/{module}.py {name}() is not available yet"
+        return None, f"engine/{module}.py cannot be imported: {exc}"
+    except Exception as exc:  # a broken stage must say so, not look like a missing one
+        return None, f"engine/{module}.py cannot be imported: {type(exc).__name__}: {exc}"
+    entry = getattr(mod, name, None)
+    return entry, "" if entry is not None else f"engine/{module}.py has no {name}() yet"
 
 
 def _need_stage(cls, module: str, name: str) -> bool:
-    if stage(module, name) is None:
-        cls.poll_message_set(f"the engine stage engine/{module}.py {name}() is not available yet")
+    entry, why = _stage_lookup(module, name)
+    if entry is None:
+        cls.poll_message_set(why)
         return False
     return True
 
@@ -232,7 +244,8 @@ def apply_analysis(context, analysis) -> None:
             it.depth = old[frame]
     beta = getattr(analysis, "beta", None)
     s.beta_default = float(beta["upper"] if isinstance(beta, dict) else getattr(analysis.upper, "beta", 0.0))
-    s.T_default = int(getattr(analysis.upper, "T", 0) or 0)
+    from ..engine.keyframes import scaled_T
+    s.T_default = scaled_T(fps=getattr(analysis, "fps", None))       # what "Auto T" used
     shown = [_load_picture(path) for path in _pictures_of(analysis)]
     shown = [img for img in shown if img is not None]
     # Put the first picture (the upper-body distance matrix) in any open Image Editor.
@@ -246,7 +259,7 @@ class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
     """Analyse the video and choose the keyframes to annotate (keeps existing markers); Esc cancels"""
     bl_idname = "keypose.find_keyframes"
     bl_label = "Find Keyframes"
-    bl_options = {'REGISTER'}
+    bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
     def poll(cls, context):

@@ -37,7 +37,6 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .. import engine
 from ..engine import EngineError, annotations as annotations_io, results
 from ..engine.fileio import atomic_write_json, backup
 
@@ -355,7 +354,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     settings : Settings
     progress : ``progress(done, total, label)`` or None, handed to each stage as it is (so
         a console shows each stage's own rate and time left)
-    log : where one-line messages go (stdout in the batch)
+    log : where one-line notes go (the analysis' warnings; stderr in the batch)
     blender_steps : ``blender_steps(result_path, settings, source, truth, outcome) -> dict``
         of written paths (scene.blend, motion.bvh, verify sheet); None skips them.
 
@@ -423,6 +422,8 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
                          progress)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
+    for warning in getattr(analysis, "warnings", None) or []:
+        log(f"analysis: {warning}")
     parts = keyframe_parts(analysis)
     needed = np.array(sorted(parts), np.int64)
     outcome.headline.update(frames=len(source), keyframes=len(needed),

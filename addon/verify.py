@@ -141,7 +141,11 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
     n = int(len(j2d)) if j2d is not None else scene.frame_end - first + 1
     rows = list(range(0, n, max(1, every)))
 
-    saved = (scene.camera, scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
+    # A modal run resumes this generator on later timer ticks, after which bpy references
+    # may be stale (undo, edits): keep names and look the data up again at every step.
+    scene_name, cam_name = scene.name, cam.name
+    prev_camera = scene.camera.name if scene.camera is not None else None
+    saved = (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
              scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
              scene.frame_current)
     scene.camera = cam
@@ -154,6 +158,10 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
     try:
         for done, row in enumerate(rows):
             yield done, len(rows), f"Render verification: frame {row}"
+            scene = bpy.data.scenes.get(scene_name)
+            if scene is None or bpy.data.objects.get(cam_name) is None:
+                raise EngineError("the scene or the reference camera was removed during the verification render")
+            scene.camera = bpy.data.objects[cam_name]
             scene.frame_set(first + row)
             raw = out / f"render_{row:05d}.png"
             scene.render.filepath = str(raw)
@@ -183,11 +191,14 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
         cv2.imwrite(str(sheet), compose.contact_sheet(tiles, columns=2 if len(panels) > 2 else 3))
         written.append(sheet)
         yield len(rows), len(rows), "Render verification: contact sheet"
-    finally:
-        (scene.camera, scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
-         scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
-         fc) = saved
-        scene.frame_set(fc)
+    finally:  # put the scene's render settings back, whatever happened
+        scene = bpy.data.scenes.get(scene_name)
+        if scene is not None:
+            scene.camera = bpy.data.objects.get(prev_camera) if prev_camera else None
+            (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
+             scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
+             fc) = saved
+            scene.frame_set(fc)
     return written
 
 

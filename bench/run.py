@@ -27,7 +27,6 @@ import importlib
 import importlib.util
 import inspect
 import io
-import json
 import os
 import platform
 import re
@@ -266,7 +265,9 @@ def main(argv=None) -> int:
             stage_sections.append(table)
     body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
             f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
-            f"Python {info['python']}. Total {time.monotonic() - t_all:.0f} s.\n",
+            f"Python {info['python']}. Total {time.monotonic() - t_all:.0f} s. Command: "
+            f"`python -m bench.run {' '.join(argv if argv is not None else sys.argv[1:])}` (scenes at {args.size}"
+            f"{f', cut to {args.max_frames} frames' if args.max_frames else ''}).\n",
             "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, table limb lengths); "
             "errors against the scene truth by `engine.evaluate`.\n"]
     body += sections or ["(no clip run)\n"]

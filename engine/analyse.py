@@ -8,7 +8,7 @@
 
 Everything is cached in ``cache_dir`` (default ``<video>.keypose-cache/`` beside the video),
 keyed by a hash of the inputs (the video files' names, sizes and times, the set-up, a given
-localisation) and parameters, at two levels: *features* (localisation, regions, edge elements,
+localisation), the parameters and the stage's source code, at two levels: *features* (localisation, regions, edge elements,
 matrices A, B, C) and *selection* (D, keyframes, pictures; depends on alpha, T, beta too).  An
 unchanged second run loads everything; a new alpha reuses the features.  Pixels are never
 cached, only features.  Matrices are ``.npy`` files opened memory-mapped, so a long video does
@@ -39,7 +39,7 @@ from .progress import report, scaled
 from .regions import RegionModel, from_arrays as regions_from_arrays, learn_regions, subject_box
 
 VERSION = 1
-"""Bump when features or selection change meaning: old caches are then ignored."""
+"""Cache format version; the cache key also hashes the stage's source files (:func:`_code_version`)."""
 FLAG_NAMES = ("decode_failure", "subject_lost", "no_regions")
 """Bit ``b`` of ``Analysis.flags`` set means reason ``FLAG_NAMES[b]``."""
 _MATRICES = "ABCD"
@@ -154,6 +154,17 @@ def _video_identity(source) -> list:
     return [ident, len(source), list(source.size), float(source.fps), int(getattr(source, "start", 0))]
 
 
+def _code_version() -> str:
+    """Hash of the stage's own source files: any change to the method invalidates old caches."""
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha1(str(VERSION).encode())
+    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "analyse"):
+        f = here / f"{name}.py"
+        if f.exists():
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _setup_json(setup: dict) -> dict:
     return {k: (int(setup[k]) if k == "frame" else [float(v) for v in setup[k]])
             for k in ("frame", "head", "l_foot", "r_foot") if k in setup}
@@ -261,7 +272,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     T = scaled_T(fps, T)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir(getattr(source, "path", video))
     given = None if localisation is None else {k: np.asarray(v) for k, v in _localisation_arrays(localisation).items()}
-    fkey = _hash("features", VERSION, _video_identity(source), _setup_json(setup),
+    fkey = _hash("features", _code_version(), _video_identity(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
                  bool(pictures))

@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from . import EngineError
 from .lift import forward_kinematics, link_directions
 from .results import REST_DIRECTION
-from .skeleton import J, L, LINKS, LOWER_BODY, ROOT, UPPER_BODY
+from .skeleton import L, LINKS, LOWER_BODY, ROOT, UPPER_BODY
 
 PARTS = ("upper", "lower")
 PART_LINKS = {

@@ -23,7 +23,6 @@ import dataclasses
 import json
 from collections import deque
 from dataclasses import dataclass, fields
-from functools import lru_cache
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -34,7 +33,7 @@ from scipy import ndimage
 from . import EngineError
 from .annotations import SETUP_MARKS
 from .fileio import atomic_savez
-from .frst import symmetry_per_radius
+from .frst import radial_symmetry
 from .progress import report
 
 VERSION = 1
@@ -85,9 +84,6 @@ class HeadFeetModel:
     setup : dict
         ``{"frame", "head", "l_foot", "r_foot"}`` as given.
     image_size : tuple (w, h)
-    head_size : float
-        Radius of the head's symmetry peak over the person's height at the set-up frame:
-        later frames read the person's scale off their head's radius with it.
     """
     head_hist: np.ndarray
     feet_hist: np.ndarray
@@ -96,7 +92,6 @@ class HeadFeetModel:
     feet_ref: float
     setup: dict
     image_size: tuple
-    head_size: float = np.nan
 
 
 @dataclass
@@ -113,8 +108,6 @@ class FrameCandidates:
         Person's image height H (px) used for this frame.
     window : ndarray of shape (4,)
         x0, y0, x1, y1 of the searched region.
-    head_size : ndarray of shape (K,), optional
-        Radius (px) at which each head candidate's symmetry peaks; NaN where unknown.
     """
     head: np.ndarray
     head_score: np.ndarray
@@ -122,13 +115,12 @@ class FrameCandidates:
     feet_score: np.ndarray
     scale: float
     window: np.ndarray
-    head_size: Optional[np.ndarray] = None
 
     @classmethod
     def empty(cls, scale: float, k: int = N_CANDIDATES) -> "FrameCandidates":
         """No candidates (a frame that failed to decode)."""
         nan = np.full((k, 2), np.nan)
-        return cls(nan, np.zeros(k), nan.copy(), np.zeros(k), float(scale), np.zeros(4), np.full(k, np.nan))
+        return cls(nan, np.zeros(k), nan.copy(), np.zeros(k), float(scale), np.zeros(4))
 
 
 @dataclass
@@ -306,8 +298,6 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
                               f"marked {name}; check the marks sit on the {name}, or choose a set-up "
                               f"frame where the {name} is in plain view")
         setattr(model, name + "_ref", float(near[near > 0].mean()))
-        if name == "head":
-            model.head_size = float(cand.head_size[int(np.argmax(np.where(d[0] < radius, score, -1)))]) / height
     return model
 
 
@@ -316,12 +306,6 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
 
 def _radii(radius: float) -> list:
     return sorted({max(1, int(round(radius * s))) for s in RADIUS_SPREAD})
-
-
-@lru_cache(maxsize=8)
-def _grids(h: int, w: int):
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-    return xs, ys
 
 
 def _peaks(S: np.ndarray, radius: float, k: int):
@@ -336,8 +320,6 @@ def _peaks(S: np.ndarray, radius: float, k: int):
         x, y in S's pixels, k' <= k.
     value : ndarray of shape (k',)
         S at the maxima.
-    at : ndarray of shape (k', 2), int
-        x, y of the maxima before refinement.
     """
     size = 2 * max(int(round(radius)), 1) + 1
     S32 = S.astype(np.float32, copy=False)
@@ -345,15 +327,16 @@ def _peaks(S: np.ndarray, radius: float, k: int):
     is_peak = (S32 >= cv2.dilate(S32, np.ones((size, size), np.uint8))) & (S32 > 0)
     found = cv2.findNonZero(is_peak.view(np.uint8))
     if found is None:
-        return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), np.intp)
+        return np.zeros((0, 2)), np.zeros(0)
     xs, ys = found[:, 0, 0], found[:, 0, 1]
     order = np.argsort(-S32[ys, xs], kind="stable")[:k]
     xs, ys = xs[order], ys[order]
     h, w = S.shape
-    gx, gy = _grids(h, w)
     pos = np.clip(S32, 0, None)
     box = dict(ddepth=-1, ksize=(size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    wsum, wx, wy = cv2.boxFilter(pos, **box), cv2.boxFilter(pos * gx, **box), cv2.boxFilter(pos * gy, **box)
+    wsum = cv2.boxFilter(pos, **box)
+    wx = cv2.boxFilter(pos * np.arange(w, dtype=np.float32)[None, :], **box)
+    wy = cv2.boxFilter(pos * np.arange(h, dtype=np.float32)[:, None], **box)
     cx, cy = xs.astype(float), ys.astype(float)
     for _ in range(3):  # mean-shift: move to the centroid of the box around the point
         iy, ix = np.clip(np.rint(cy).astype(np.intp), 0, h - 1), np.clip(np.rint(cx).astype(np.intp), 0, w - 1)
@@ -361,34 +344,7 @@ def _peaks(S: np.ndarray, radius: float, k: int):
         ok = ws > 0
         cx = np.where(ok, wx[iy, ix] / np.where(ok, ws, 1.0), cx)
         cy = np.where(ok, wy[iy, ix] / np.where(ok, ws, 1.0), cy)
-    return np.stack([cx, cy], axis=1), S32[ys, xs].astype(float), np.stack([xs, ys], axis=1).astype(np.intp)
-
-
-def _blob_radius(radii, values) -> np.ndarray:
-    """Radius at which each blob's symmetry peaks, from its response at a few radii.
-
-    Parameters
-    ----------
-    radii : sequence of R int
-    values : ndarray of shape (R, k)
-        Per-radius response at each blob's maximum.
-
-    Returns
-    -------
-    ndarray of shape (k,)
-        The vertex of a parabola through the responses over log-radius (the radii are
-        spaced by ratio), kept within the radii tried; the best radius where the
-        responses do not bend down.
-    """
-    r = np.log(np.asarray(radii, float))
-    v = np.asarray(values, float)
-    best = r[np.argmax(v, axis=0)]
-    if len(r) < 3:
-        return np.exp(best)
-    A = np.vander(r[:3], 3)                               # v = a r^2 + b r + c
-    a, b, _ = np.linalg.solve(A, v[:3])
-    vertex = np.where(a < 0, -b / np.where(a < 0, 2 * a, 1.0), best)
-    return np.exp(np.clip(vertex, r[0], r[-1]))
+    return np.stack([cx, cy], axis=1), S32[ys, xs].astype(float)
 
 
 def _pad(pos: np.ndarray, score: np.ndarray, k: int):
@@ -405,14 +361,12 @@ def _clip_box(box, w: int, h: int):
 
 
 def _blobs(image, box, hist, radius_px: float, shrink: float, ref: float, k: int):
-    """Top-k FRST blobs of one colour model inside ``box``.
-
-    Returns (k, 2) centres px, (k,) scores, (k,) radii px (NaN where absent)."""
+    """Top-k FRST blobs of one colour model inside ``box``: (k, 2) centres px, (k,) scores."""
     x0, y0, x1, y1 = box
     cw, ch = int(round((x1 - x0) / shrink)), int(round((y1 - y0) / shrink))
     radius = radius_px / shrink
     if min(cw, ch) < 2 * radius + 2:  # too small to hold the target: nothing to find
-        return (*_pad(np.zeros((0, 2)), np.zeros(0), k), np.full(k, np.nan))
+        return _pad(np.zeros((0, 2)), np.zeros(0), k)
     lab = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2Lab)
     # A 3-D numpy array would reach OpenCV as a 2-D many-channel Mat: wrap it as 3-D.
     bp = cv2.calcBackProject([lab], [0, 1, 2], cv2.Mat(hist, wrap_channels=False), _LAB_RANGES, scale=1)
@@ -420,15 +374,11 @@ def _blobs(image, box, hist, radius_px: float, shrink: float, ref: float, k: int
         bp = cv2.resize(bp, (cw, ch), interpolation=cv2.INTER_AREA)
     # Low-pass: speckle in the back-projection (noise, texture) must not vote.
     bp = cv2.GaussianBlur(bp.astype(np.float32), (0, 0), max(radius / 3, 0.5))
-    radii = _radii(radius)
-    per_radius = symmetry_per_radius(bp, radii, alpha=2.0, beta=0.1, mode="bright")
-    pos, score, at = _peaks(per_radius.mean(axis=0), 1.5 * radius, k)
-    size = _blob_radius(radii, per_radius[:, at[:, 1], at[:, 0]]) * shrink
+    S = radial_symmetry(bp, _radii(radius), alpha=2.0, beta=0.1, mode="bright")
+    pos, score = _peaks(S, 1.5 * radius, k)
     # Back to full-image pixels (pixel centres scale about their own centre).
     pos = (pos + 0.5) * [(x1 - x0) / cw, (y1 - y0) / ch] - 0.5 + [x0, y0]
-    sizes = np.full(k, np.nan)
-    sizes[:len(size)] = size[:k]
-    return (*_pad(pos, score / ref, k), sizes)
+    return _pad(pos, score / ref, k)
 
 
 def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float,
@@ -459,10 +409,10 @@ def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float
     shrink = max(1.0, FOOT_RADIUS * scale / FOOT_RADIUS_WORK)
     hb = _clip_box(window if head_window is None else head_window, w, h)
     fb = _clip_box(window if feet_window is None else feet_window, w, h)
-    *head, head_size = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
-    *feet, _ = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
+    head = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
+    feet = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
     union = np.array([min(hb[0], fb[0]), min(hb[1], fb[1]), max(hb[2], fb[2]), max(hb[3], fb[3])], float)
-    return FrameCandidates(*head, *feet, scale, union, head_size)
+    return FrameCandidates(*head, *feet, scale, union)
 
 
 # ---------------------------------------------------------------------------------------
@@ -488,7 +438,7 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
     start : int
         The only state allowed at t = 0 (the set-up frame's marks).  A missing component
         costs its share of ``unary`` (the 'missing' score) and no motion.
-    blurred : ndarray of shape (S,), bool, optional
+    blurred : ndarray of shape (T, S), bool, optional
         States whose positions are too coarse to measure velocity by (both feet on one
         merged blob): they keep the velocity they arrive with.
 
@@ -507,7 +457,7 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
     frames.  Carrying them is the usual approximation that keeps the trellis first-order.
     """
     T, S, m, _ = pos.shape
-    keep_v = np.zeros((S, 1, 1), bool) if blurred is None else np.asarray(blurred, bool)[:, None, None]
+    blurred = np.zeros((T, S), bool) if blurred is None else np.asarray(blurred, bool)
     D = np.full(S, np.inf)
     D[start] = 0.0
     P = pos[0].copy()                      # (S, m, 2) last real position along the best path
@@ -532,9 +482,10 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
         back[t] = bp
         motion[t] = cost[bp, np.arange(S)]
         miss = np.isnan(X[:, :, 0])[:, :, None]
-        # Velocity is smoothed over frames: one detection jumping inside a blob (two feet
-        # merging) must not read as motion, while a swing that lasts keeps its velocity.
-        V = np.where(miss | keep_v, V[bp], VELOCITY_MEMORY * V[bp] + (1 - VELOCITY_MEMORY) * (X - P[bp]) / ahead[bp])
+        hold = miss | blurred[t][:, None, None]
+        # Velocity is smoothed over frames: one detection jumping inside a blob must not
+        # read as motion, while a swing that lasts keeps its velocity.
+        V = np.where(hold, V[bp], VELOCITY_MEMORY * V[bp] + (1 - VELOCITY_MEMORY) * (X - P[bp]) / ahead[bp])
         P = np.where(miss, P[bp], X)
         G = np.where(miss[:, :, 0], G[bp] + 1.0, 0.0)
     path = np.zeros(T, np.intp)
@@ -583,9 +534,11 @@ def _run_both_ways(pos, unary, sigma, frame, start_state, blurred=None):
     """Viterbi forward and backward from the set-up frame; the path over all T frames."""
     T, m = len(pos), pos.shape[2]
     path, motion = np.zeros(T, np.intp), np.zeros((T, m))
-    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state, blurred)
+    blurred = np.zeros(unary.shape, bool) if blurred is None else blurred
+    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state, blurred[frame:])
     if frame > 0:
-        bwd, bmotion = _viterbi(pos[frame::-1], unary[frame::-1], sigma[frame::-1], start_state, blurred)
+        bwd, bmotion = _viterbi(pos[frame::-1], unary[frame::-1], sigma[frame::-1], start_state,
+                                blurred[frame::-1])
         path[:frame + 1], motion[:frame + 1] = bwd[::-1], bmotion[::-1]
     return path, motion
 
@@ -681,8 +634,9 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
             c.feet_score = np.where(c.feet[:, 1] < head_filled[t, 1] + FEET_BELOW_HEAD * c.scale, 0.0, c.feet_score)
     fpos, funary, li, ri = _feet_states(cands)
     start = int(np.flatnonzero((li == 0) & (ri == 1))[0])
-    shared = (li == ri) & (li < K)
-    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start, shared)
+    # Both feet on one merged blob: no velocity can be read there.
+    merged = np.broadcast_to((li == ri) & (li < K), funary.shape)
+    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start, merged)
     feet = fpos[np.arange(N), fpath]                    # (N, 2, 2)
     feet_lost = np.isnan(feet[:, :, 0])
     fs = np.concatenate([np.stack([c.feet_score for c in cands]), np.zeros((N, 1))], axis=1)
@@ -719,11 +673,10 @@ class _Follower:
         self.head = np.asarray(setup["head"], float)
         self.feet = np.array([setup["l_foot"], setup["r_foot"]], float)
         self.height0 = self.scale = model.height
-        self.head_size = model.head_size
         self.misses = LOST_GRACE  # start with a full-frame search
         self.per_frame = 30.0 / fps
         self.size = size
-        self.recent = deque(maxlen=max(int(round(fps)), 5))  # ~1 s of scale measurements
+        self.recent = deque(maxlen=max(int(round(2 * fps)), 5))  # ~2 s of height measurements
 
     def windows(self):
         """(head box, feet box) to search next, or (None, None) for the whole frame."""
@@ -769,12 +722,12 @@ class _Follower:
             self.feet = c.feet[[il, ir]]
         # The feet are searched under the head, so following the head is what matters.
         self.misses = 0 if ok_head else self.misses + 1
-        size = c.head_size[kh] if c.head_size is not None else np.nan
-        if ok_head and np.isfinite(size) and self.head_size > 0:
-            # The head's size, unlike head-to-feet, does not shrink when the person crouches
-            # or bends: it gives the scale (median of ~1 s; a zoom moves < 2% a frame).
-            self.recent.append(size / self.head_size)
-            h = float(np.median(self.recent))
+        if ok_head and ok_feet:
+            self.recent.append(np.linalg.norm(self.head - self.feet.mean(0)) / HEAD_TO_FEET)
+            # Upright frames give the height; crouches and bends shorten head-to-feet, so
+            # take a high quantile of the last ~2 s, and let it move at most 2% a frame
+            # (a zoom is slow).  The FRST radii spread (0.75-1.33) absorbs what is left.
+            h = float(np.quantile(self.recent, 0.9))
             self.scale = float(np.clip(h, self.scale * 0.98, self.scale * 1.02))
             self.scale = float(np.clip(self.scale, 0.6 * self.height0, 1.6 * self.height0))
 

@@ -22,7 +22,7 @@ Two solvers:
     Robust nonlinear least squares over every link's direction (two tangent-plane coordinates
     about the initial direction, so lengths are exact and there is no gauge freedom), the
     log-scale and translation of every frame, with residuals: the data term, a
-    second-difference smoothness term on the 3D joints, scale and translation, and a weak
+    second-difference smoothness term on the 3D joints, scale and translation, and a
     prior towards the smooth initial estimate (which carries the key poses' depth ordering and
     is what frames without 2D fall back to).  Huber loss on each 2D joint; an analytic, banded
     sparse Jacobian; Levenberg-Marquardt steps solved by a banded Cholesky factorisation
@@ -59,7 +59,7 @@ from . import EngineError
 from .interpolate import fit_similarity
 from .lift import check_lengths, forward_kinematics, link_directions
 from .progress import report
-from .skeleton import J, JOINT_NAMES, L, LINKS, PARENT, ROOT
+from .skeleton import J, JOINT_NAMES, L, LINKS, ROOT
 
 PAPER_STEP = 0.2
 """The paper's lambda."""
@@ -68,7 +68,13 @@ CUTOFF_HZ = 6.0
 DEFAULT_FPS = 25.0
 """Assumed frame rate when none is given (PAL, the paper's footage)."""
 PRIOR_WEIGHT = 0.1
-"""lsq: weight of the pull towards the smooth estimate relative to a 2D joint's."""
+"""lsq: weight of the pull towards the smooth estimate relative to a 2D joint's: an order of
+magnitude weaker, so it decides only what the 2D cannot (depth, frames without 2D).  The
+data-driven alternative (``prior_weight="auto"``, :func:`prior_weights`) measured better with
+exact key poses (21 vs 33 mm PA-MPJPE on the 300-frame scene) but worse with simulated clicks
+(105 vs 99 mm): a key pose's depth error is larger than its image-plane error shows."""
+PRIOR_MAX = 3.0
+"""lsq, ``prior_weight="auto"``: the pull never weighs more than 3 2D joints' worth."""
 OUTLIER_Z = 5.0
 """Robust z above which a 2D joint is an outlier: for Gaussian 2D noise the chance of a
 Rayleigh residual beyond 5 sigma is exp(-12.5) ~ 4e-6 per joint."""
@@ -309,7 +315,8 @@ class _Problem:
         self.e1, self.e2 = _tangent_basis(d0)
         self.x2, self.sw = x2, np.sqrt(w)
         self.lengths = lengths
-        self.ws, self.wp, self.sigma, self.s_ref = ws, wp, sigma, s_ref
+        self.ws, self.sigma, self.s_ref = ws, sigma, s_ref
+        self.wp = np.broadcast_to(np.asarray(wp, dtype=np.float64), (n,))[:, None, None]
         self.h_px = person_height(lengths) * s_ref
         self._build_structure()
 
@@ -420,7 +427,7 @@ class _Problem:
         for c in (1.0, -2.0, 1.0):
             vals.append(np.full((m, 2), self.ws / self.sigma * c))
         for q in range(2):
-            vals.append(self.wp * k * dP[:, kk, q, :])
+            vals.append(self.wp * k * dP[:, kk, q, :])  # (n,1,1) * (n,P,3)
         vals = np.concatenate([np.ravel(v) for v in vals])[self._order]
         jac = sparse.csr_matrix((vals, self._indices, self._indptr), shape=(self.n_rows, n * self.NV))
         jac.has_canonical_format = True
@@ -543,6 +550,36 @@ def _solve_window(d0, pose0, s0, off0, x2, w, lengths, ws, wp, sigma, s_ref, max
     return P, s, off, iters
 
 
+def prior_weights(initial, joints_2d, confidence, sigma_px, fps) -> np.ndarray:
+    """How much to trust the smooth estimate in each frame, from its own fit to the 2D joints.
+
+    The prior is a Gaussian around the smooth estimate whose spread is what the 2D data says
+    the estimate is off by: per frame, the robust per-coordinate variance of the estimate's
+    reprojection residual (after the scale/translation fit) minus the noise variance, the
+    median over about 1 s.  Its weight relative to a 2D joint is then ``sigma_px / spread``:
+    near exact key poses the estimate is held (depth the 2D cannot see is not traded for
+    noise); far from them the 2D data rule.  Capped at :data:`PRIOR_MAX`.
+
+    Returns
+    -------
+    ndarray of shape (N,)
+    """
+    s, off, _ = fit_placement(initial, joints_2d, confidence)
+    rel = initial[..., :2] - initial[:, [ROOT], :2]
+    r2 = np.sum((s[:, None, None] * rel + off[:, None] - joints_2d) ** 2, axis=-1)
+    r2 = np.where(confidence > 0, r2, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # frames without 2D
+        var = np.nanmedian(r2, axis=1) / (2.0 * np.log(2.0))   # median |r|^2 of a 2D Gaussian
+    t = np.arange(len(var))
+    ok = np.isfinite(var)
+    var = np.interp(t, t[ok], var[ok]) if ok.any() else np.full(len(var), sigma_px ** 2)
+    half = max(1, int(round(0.5 * fps)))
+    var = _temporal_median(var[:, None, None], np.ones((len(var), 1), bool), half)[:, 0, 0]
+    spread = np.sqrt(np.maximum(var - sigma_px ** 2, (sigma_px / PRIOR_MAX) ** 2))
+    return sigma_px / spread
+
+
 def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PRIOR_WEIGHT,
               sigma_px=None, window=WINDOW, max_iter=10, start=None, progress=None):
     """Least-squares fit of the skeleton to the 2D joints (module docstring).
@@ -556,7 +593,9 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     confidence : ndarray of shape (N, J)
     lengths : ndarray of shape (L,)
     fps : float, optional
-    prior_weight : float
+    prior_weight : float, ndarray of shape (N,), or "auto"
+        Weight of the pull towards ``initial`` relative to a 2D joint (:data:`PRIOR_WEIGHT`);
+        "auto": per frame from the data (:func:`prior_weights`).
     sigma_px : float, optional
         2D noise level; default :func:`noise_level`.
     window : int
@@ -591,6 +630,12 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     height_px = person_height(lengths) * s_ref
     sigma = noise_level(x2, conf, height_px) if sigma_px is None else float(sigma_px)
     ws = smoothness_weight(fps)
+    if isinstance(prior_weight, str):
+        if prior_weight != "auto":
+            raise EngineError(f"prior_weight must be a number or 'auto', got {prior_weight!r}")
+        wp = prior_weights(x3, x2, conf, sigma, fps)
+    else:
+        wp = np.broadcast_to(np.asarray(prior_weight, dtype=np.float64), (n,))
 
     core = max(8, int(window))
     pad = max(int(np.ceil(fps)), core // 8)   # >= 1 s: far beyond the smoother's reach
@@ -607,7 +652,7 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         if a > 0:
             d_init[:a - lo] = link_directions(P[lo:a])
         Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
-                                        conf[lo:hi], lengths, ws, prior_weight, sigma, s_ref, max_iter)
+                                        conf[lo:hi], lengths, ws, wp[lo:hi], sigma, s_ref, max_iter)
         P[a:b], scale[a:b], off[a:b] = Pw[a - lo:b - lo], sw_[a - lo:b - lo], ow[a - lo:b - lo]
         nfev += nf
         report(progress, i + 1, len(starts), "refining (lsq)")

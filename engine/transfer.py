@@ -67,6 +67,8 @@ SEARCH = 0.035
 """Half-size of the window the patch is searched in (beyond the transferred position)."""
 NCC_ACCEPT = 0.5
 """Correlation at which the refined position is trusted over the transferred one."""
+NCC_GAIN = 0.05
+"""Least gain of the correlation peak over the transferred position for the patch to move it."""
 NCC_TIE = 0.02
 """Correlations closer than this to the peak are treated as equally good (image noise)."""
 LIMB_TOLERANCE = 0.15
@@ -407,7 +409,7 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray, groups: np.ndarray
 
 
 def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgels, joint_ids,
-                          height: float, iterations: int = ICP_ITERATIONS):
+                          height: float, iterations: Optional[int] = None):
     """Per-joint translation from keyframe-to-frame edge correspondences.
 
     Parameters
@@ -420,8 +422,8 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
         Joints to transfer.
     height : float
         Subject's height in the frame, px.
-    iterations : int
-        Re-matching rounds after the weighted-median start.
+    iterations : int, optional
+        Re-matching rounds after the start (default :data:`ICP_ITERATIONS`).
 
     Returns
     -------
@@ -438,6 +440,7 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
     correspondence's displacement.  Tukey weights on the point-to-line residual (scale from
     its median absolute deviation) discard wrong matches.
     """
+    iterations = int(ICP_ITERATIONS if iterations is None else iterations)
     joint_ids = np.asarray(joint_ids, np.int64)
     n = joint_ids.size
     shift = np.zeros((n, 2))
@@ -522,11 +525,14 @@ def refine_ncc(key_crop: np.ndarray, key_origin, A: np.ndarray, key_joints: np.n
     score : ndarray of shape (n,)
         Peak ``TM_CCOEFF_NORMED`` in [-1, 1]; 0 where not computed (non-finite input or a
         patch without texture).
+    start : ndarray of shape (n,)
+        The correlation at the input position (0 where not computed).
     """
     key_joints = np.asarray(key_joints, float).reshape(-1, 2)
     positions = np.asarray(positions, float).reshape(-1, 2)
     refined = positions.copy()
     score = np.zeros(positions.shape[0])
+    start = np.zeros(positions.shape[0])
     half, search = int(max(half, 2)), int(max(search, 1))
     size = 2 * half + 1
     win = size + 2 * search
@@ -557,7 +563,8 @@ def refine_ncc(key_crop: np.ndarray, key_origin, A: np.ndarray, key_joints: np.n
         dx, dy = _subpixel(res, ix, iy)
         refined[i] = positions[i] + (ix + dx - search, iy + dy - search)
         score[i] = float(res[iy, ix])
-    return refined, score
+        start[i] = float(res[search, search])
+    return refined, score, start
 
 
 def _subpixel(res: np.ndarray, ix: int, iy: int):
@@ -573,7 +580,7 @@ def _subpixel(res: np.ndarray, ix: int, iy: int):
 
 # ----------------------------------------------------------------------------- limb lengths
 def enforce_limb_ratios(joints: np.ndarray, target: np.ndarray, confidence: np.ndarray,
-                        tolerance: float = LIMB_TOLERANCE, iterations: int = 10) -> np.ndarray:
+                        tolerance: Optional[float] = None, iterations: int = 10) -> np.ndarray:
     """Pull every link's apparent length into ``target * [1 - tolerance, 1 + tolerance]``.
 
     Parameters
@@ -586,8 +593,9 @@ def enforce_limb_ratios(joints: np.ndarray, target: np.ndarray, confidence: np.n
     confidence : ndarray of shape (J,)
         In [0, 1]; a joint moves in proportion to its doubt ``1 - confidence`` relative to
         the other end's.
-    tolerance : float
-        Relative slack: foreshortening changes a little between a keyframe and its frames.
+    tolerance : float, optional
+        Relative slack (default :data:`LIMB_TOLERANCE`): foreshortening changes a little
+        between a keyframe and its frames.
     iterations : int
         Gauss-Seidel passes over the links (parents first).
 
@@ -595,6 +603,7 @@ def enforce_limb_ratios(joints: np.ndarray, target: np.ndarray, confidence: np.n
     -------
     ndarray of shape (J, 2)
     """
+    tolerance = LIMB_TOLERANCE if tolerance is None else float(tolerance)
     x = np.array(joints, float)
     target = np.asarray(target, float)
     with np.errstate(invalid="ignore"):
@@ -683,9 +692,11 @@ def transfer_part(model: KeyframeModel, joint_ids, frame_image: Optional[np.ndar
     score = np.zeros(n)
     disagree = np.zeros(n)
     if method == "full" and frame_image is not None:
-        refined, score = refine_ncc(model.crop, model.crop_origin, A, key, frame_image, pos,
-                                    half=int(round(PATCH * height)), search=int(round(SEARCH * height)))
-        accept = score >= NCC_ACCEPT
+        refined, score, at_start = refine_ncc(model.crop, model.crop_origin, A, key, frame_image, pos,
+                                              half=int(round(PATCH * height)), search=int(round(SEARCH * height)))
+        # Move only on evidence: a good peak that is clearly better than where the edges put
+        # the joint (hidden joints and plain cloth correlate almost as well anywhere).
+        accept = (score >= NCC_ACCEPT) & (score - at_start >= NCC_GAIN)
         disagree = np.where(accept, np.linalg.norm(refined - pos, axis=1), 0.0)
         pos = np.where(accept[:, None], refined, pos)
     if method == "copy":
@@ -714,9 +725,10 @@ def transfer_frame(upper, lower, frame_image: Optional[np.ndarray], frame_edgels
     Parameters
     ----------
     upper, lower : KeyframeModel, sequence of (KeyframeModel, prior), or None
-        The keyframe(s) of each body part.  With several, each joint is the weighted mean of
-        the keyframes' transfers, weights ``prior * confidence`` (independent annotation
-        errors of similar keyframes average out); the first keyframe gives the limb lengths.
+        The keyframe(s) of each body part.  With several, each joint is the ``prior``-weighted
+        mean of the keyframes' transfers (independent annotation errors of similar keyframes
+        average out); the first (assigned) keyframe gives the confidence, the limb lengths
+        and the appearance refinement, and a joint it lacks stays missing.
         None (no annotated keyframe) leaves that part missing.
     frame_image : ndarray of shape (H, W, 3), uint8, or None
     frame_edgels : edge elements of the frame (``points``, ``tangents``, ``labels``) or
@@ -745,18 +757,19 @@ def transfer_frame(upper, lower, frame_image: Optional[np.ndarray], frame_edgels
             continue
         wsum = np.zeros(ids.size)
         xsum = np.zeros((ids.size, 2))
-        csum = np.zeros(ids.size)
         for r, (model, prior) in enumerate(cands):
-            pos, c, t = transfer_part(model, ids, frame_image, frame_edgels, head, feet, method)
+            # The appearance search only for the assigned keyframe: the others add edge
+            # evidence and average annotation errors at a third of the cost.
+            m = "transfer" if (r > 0 and method == "full") else method
+            pos, c, t = transfer_part(model, ids, frame_image, frame_edgels, head, feet, m)
             if r == 0:
                 target[child_part == part] = t[child_part == part]
-            w = prior * c                      # c is 0 exactly where pos is NaN
+                conf[ids] = c          # the assigned keyframe's evidence; 0 where it lacks the joint
+            w = np.where(c > 0, prior, 0.0)
             wsum += w
             xsum += w[:, None] * np.nan_to_num(pos)
-            csum += w * c
-        have = wsum > 0
+        have = (wsum > 0) & (conf[ids] > 0)
         joints[ids[have]] = xsum[have] / wsum[have, None]
-        conf[ids[have]] = csum[have] / wsum[have]
     if method == "full" and enforce:
         joints = enforce_limb_ratios(joints, target, conf)
     if frame_image is not None:
@@ -1057,7 +1070,7 @@ def transfer(source, analysis, annotations, progress=None, method: str = "full",
     keyframes_per_frame : int
         Each body part is transferred from the keyframe assigned to the frame and, beyond the
         paper, from up to ``keyframes_per_frame - 1`` further keyframes nearest in the part's
-        D, combined with weights ``exp(-(d - d_assigned) / beta) * confidence``
+        D, combined with weights ``exp(-(d - d_assigned) / beta)``
         (:func:`candidate_keyframes`, :func:`transfer_frame`); 1 = the paper exactly.
 
     Returns

@@ -43,7 +43,11 @@ def test_operators_follow_the_naming_and_have_descriptions():
         assert cls.__name__.startswith("KEYPOSE_OT_")
         assert cls.bl_idname == "keypose." + cls.__name__[len("KEYPOSE_OT_"):]
         assert (cls.__doc__ or "").strip(), cls.__name__
-        assert "poll" in cls.__dict__ or any("poll" in b.__dict__ for b in cls.__mro__[1:-3]), cls.__name__
+        assert "poll" in cls.__dict__, cls.__name__          # each says when it can run
+        changes_data = cls.__name__ not in ("KEYPOSE_OT_learn_subject", "KEYPOSE_OT_render_verification",
+                                            "KEYPOSE_OT_export_annotations", "KEYPOSE_OT_export_bvh",
+                                            "KEYPOSE_OT_export_fbx", "KEYPOSE_OT_export_result")
+        assert ('UNDO' in getattr(cls, "bl_options", set())) == changes_data, cls.__name__
     for cls in panels.CLASSES:
         assert cls.__name__.startswith(("KEYPOSE_PT_", "KEYPOSE_UL_"))
     for cls in properties.CLASSES:
@@ -77,3 +81,13 @@ def test_package_imports_nothing_heavy_and_uses_relative_imports():
                 assert node.module.split(".")[0] not in ("engine", "addon", "keypose"), f"{path.name}: {node.module}"
             if isinstance(node, ast.Import):
                 assert all(a.name.split(".")[0] not in ("engine", "addon", "keypose") for a in node.names), path.name
+
+
+def test_a_stage_that_is_not_written_disables_its_button_with_the_reason():
+    entry, why = operators._stage_lookup("no_such_stage", "run")
+    assert entry is None and why == "the engine stage engine/no_such_stage.py run() is not available yet"
+    entry, why = operators._stage_lookup("skeleton", "no_such_function")
+    assert entry is None and "no_such_function" in why
+    entry, _ = operators._stage_lookup("lift", "lift")
+    from keypose.engine.lift import lift
+    assert entry is lift

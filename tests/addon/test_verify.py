@@ -24,7 +24,11 @@ def verified(clip, truth, scene_dir, tmp_path):
     assert bpy.ops.keypose.load_result(filepath=str(path)) == {'FINISHED'}
     s.output_dir = str(tmp_path / "out")
     s.verify_every = n // 3
+    scene = bpy.context.scene
+    before = (scene.camera, scene.render.engine, scene.render.resolution_x, scene.frame_current)
     assert bpy.ops.keypose.render_verification() == {'FINISHED'}
+    # the render settings are the person's again afterwards
+    assert (scene.camera, scene.render.engine, scene.render.resolution_x, scene.frame_current) == before
     return tmp_path / "out" / "verify", list(range(0, n, n // 3))
 
 

@@ -91,6 +91,7 @@ def test_find_keyframes_fills_the_list_and_keeps_markers(clip, truth, cache_dir)
     assert any(it.upper for it in s.keyframes) and any(it.lower for it in s.keyframes)
     assert s.keyframes[frames.index(3)].kept
     assert s.beta_default > 0
+    assert s.T_default == round(10 * float(truth["fps"]) / 25)         # the paper's T = 10 at 25 fps
     assert any(i.name.startswith("matrix_") for i in bpy.data.images)        # pictures in the Image Editor
     # the head marker of frame 3 is still there after a second analysis
     assert bpy.ops.keypose.find_keyframes() == {'FINISHED'}

@@ -182,7 +182,8 @@ def test_small_scene_truth_2d(small_scene):
     x2 = truth["joints_2d"]
     n = len(x2)
     rng = np.random.default_rng(0)
-    noisy = x2 + rng.normal(scale=annotate_sim.noise_scale(truth["width"], truth["height"]), size=x2.shape)
+    sigma = annotate_sim.noise_scale(truth["width"], truth["height"])
+    noisy = x2 + rng.normal(scale=sigma, size=x2.shape)
     rel2 = x2 - x2[:, [8]]
     D = np.linalg.norm(rel2[:, None] - rel2[None], axis=-1).mean(-1).astype(np.float32)
     ks = kf.select_keyframes(D, fps=fps)
@@ -195,6 +196,7 @@ def test_small_scene_truth_2d(small_scene):
     pa0 = np.nanmean(metrics.pa_mpjpe(res["initial_joints_3d"], cam))
     px = lambda X: np.median(np.linalg.norm(res["scale"][:, None, None] * X[..., :2] + res["principal_point"]
                                             - x2, axis=-1))
-    assert px(res["joints_3d"]) < 0.5 * px(res["initial_joints_3d"])   # fitted to the 2D
+    # Fitted to the 2D: closer to the true 2D than the smooth estimate, within the noise.
+    assert px(res["joints_3d"]) < min(px(res["initial_joints_3d"]), 1.5 * sigma)
     assert pa < 1.05 * pa0                           # and no worse in 3D (depth is the key poses')
     assert pa < 250.0                                # mm: a human-shaped, roughly right motion

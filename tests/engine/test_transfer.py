@@ -174,7 +174,7 @@ def test_ncc_recovers_a_known_subpixel_shift():
     frame = cv2.warpAffine(base, M, (200, 200), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
     key_pts = np.array([[80.0, 90.0], [120.0, 60.0], [100.0, 130.0]])
     A = np.hstack([np.eye(2), np.zeros((2, 1))])
-    refined, score = T.refine_ncc(base, (0, 0), A, key_pts, frame, key_pts, half=8, search=6)
+    refined, score, _ = T.refine_ncc(base, (0, 0), A, key_pts, frame, key_pts, half=8, search=6)
     np.testing.assert_allclose(refined, key_pts + shift, atol=0.3)
     assert np.all(score > 0.9)
 
@@ -184,7 +184,7 @@ def test_ncc_does_not_slide_along_a_straight_edge():
     img[60:] = 200                                   # one horizontal edge: x is not observable
     A = np.hstack([np.eye(2), np.zeros((2, 1))])
     start = np.array([[60.0, 57.0]])
-    refined, score = T.refine_ncc(img, (0, 0), A, np.array([[60.0, 60.0]]), img, start, half=6, search=6)
+    refined, score, _ = T.refine_ncc(img, (0, 0), A, np.array([[60.0, 60.0]]), img, start, half=6, search=6)
     np.testing.assert_allclose(refined, [[60.0, 60.0]], atol=0.5)   # y found, x kept
 
 
@@ -192,7 +192,7 @@ def test_ncc_flat_patch_gives_no_evidence():
     img = np.full((80, 80, 3), 90, np.uint8)
     A = np.hstack([np.eye(2), np.zeros((2, 1))])
     p = np.array([[40.0, 40.0]])
-    refined, score = T.refine_ncc(img, (0, 0), A, p, img, p + 2, half=5, search=4)
+    refined, score, _ = T.refine_ncc(img, (0, 0), A, p, img, p + 2, half=5, search=4)
     np.testing.assert_array_equal(refined, p + 2)
     assert score[0] == 0
 
