@@ -293,7 +293,7 @@ def print_summary(outcome, stream=sys.stdout) -> None:
         stages = ", ".join(f"{k} {v:.1f}s" for k, v in outcome.timings.items() if k != "total")
         lines.append(f"wall time: {h['wall_time_s']:.1f} s ({stages})")
     for name, path in outcome.paths.items():
-        lines.append(f"{name}: {path}")
+        lines.append(f"{name}: {Path(path).resolve()}")
     stream.write("\n".join(lines) + ("\n" if lines else ""))
     stream.flush()
 

@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     if code != pipeline.EXIT_OK:
         print(f"demo: the batch stopped with exit code {code}", file=sys.stderr)
         return code
-    print(f"\nreport: {(out / 'report.html').resolve()}")
+    print(f"\nopen the report: {(out / 'report.html').resolve()}")
     if (out / "verify").is_dir():
         print(f"verification images: {(out / 'verify').resolve()}/")
     print(f"demo wall time: {wall:.0f} s (scene {'built' if built else 'cached'})")

@@ -607,7 +607,7 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
                            f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, solver {settings.solver}")
     for name, p in sorted(outcome.paths.items()):
-        headline[f"file: {name}"] = str(p)
+        headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
     verify = outcome.paths.get("verify_sheet")
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",

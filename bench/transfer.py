@@ -78,7 +78,7 @@ def scores(joints, truth2d, height, mask):
             float((miss <= 0.05 * h).mean()), float((miss <= 0.10 * h).mean()), float(present.mean()))
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scene", default="out/scenes/cmu_002_07_300")
     ap.add_argument("--loops", type=int, default=6, help="repeat the scene for the timing run")
@@ -88,8 +88,27 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="out/h5-bench-cache", help="analysis cache folder")
     ap.add_argument("--sigma", type=float, default=2.0, help="simulated click noise at 640x360, px")
     ap.add_argument("--alpha", type=float, default=0.95)
+    ap.add_argument("--kpf", type=int, default=T.KEYFRAMES_PER_FRAME, help="keyframes combined per frame")
     ap.add_argument("--no-timing", action="store_true")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    bench(parser().parse_args(argv))
+    return 0
+
+
+def run(scene=None, log=print) -> dict:
+    """Figures of one scene (for ``bench/run.py``); the timing loops it to at least 1800 frames."""
+    args = parser().parse_args([] if scene is None else ["--scene", str(scene)])
+    n = len(open_frames(Path(args.scene) / "main"))
+    args.loops = max(1, int(np.ceil(1800 / n)))
+    return bench(args, log)
+
+
+def bench(args, log=print) -> dict:
+    """Run the benchmark of ``args`` (see :func:`parser`), print through ``log``, return figures."""
+    figures = {}
 
     scene = Path(args.scene)
     truth = dict(np.load(scene / "truth.npz"))
@@ -100,22 +119,18 @@ def main(argv=None) -> int:
     visible = truth["visible"].astype(bool)
     setup = annotate_sim.setup_marks(truth, 0)
 
-    t_edg = float("nan")
     if args.keyframes == "analysis":
         from engine.analyse import analyse, localisation_from_points
         given = None
         if args.loc == "truth":
             given = localisation_from_points(t2d[:, JOINT_INDEX["head"]], truth["feet_2d"], src.size)
-        t0 = time.perf_counter()
         an = analyse(src, setup, cache_dir=Path(args.cache) / scene.name, localisation=given, pictures=False)
-        t_loc = time.perf_counter() - t0
         head, feet = an.localisation.head.astype(float), an.localisation.feet.astype(float)
         lost = an.flags != 0
         edgels_of = lambda i, image: an.frame_edgels(i % n)  # noqa: E731
         ks = {"upper": an.upper, "lower": an.lower}
         D = {p: np.asarray(an.matrices[p]["D"]) for p in ("upper", "lower")}
     else:
-        t0 = time.perf_counter()
         if args.loc == "localise":
             from engine.localise import localise
             loc = localise(src, setup)
@@ -123,11 +138,8 @@ def main(argv=None) -> int:
         else:
             head, feet = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
         lost = ~(np.isfinite(head).all(1) & np.isfinite(feet).all((1, 2)))
-        t_loc = time.perf_counter() - t0
         regions = learn_regions(src.read(setup["frame"]), setup)
-        t0 = time.perf_counter()
         cache = {i: extract_edgels(img, regions, head[i], feet[i]) for i, img in src}
-        t_edg = time.perf_counter() - t0
         edgels_of = lambda i, image: cache[i % n]  # noqa: E731
         th, tf = t2d[:, JOINT_INDEX["head"]], truth["feet_2d"].astype(float)
         D = {"upper": truth_distance(t2d, th, tf, UPPER_BODY), "lower": truth_distance(t2d, th, tf, LOWER_BODY)}
@@ -135,7 +147,7 @@ def main(argv=None) -> int:
     frames = np.union1d(ks["upper"].frames, ks["lower"].frames)
     parts = [[p for p in ("upper", "lower") if f in ks[p].frames] for f in frames]
     ann = annotate_sim.simulate(truth, frames, parts=parts, sigma_px=args.sigma)
-    print(f"scene {scene} ({n} frames {src.size[0]}x{src.size[1]}), person height "
+    log(f"scene {scene} ({n} frames {src.size[0]}x{src.size[1]}), person height "
           f"{np.median(height):.0f} px median; localisation {args.loc}; keyframes ({args.keyframes}) upper {len(ks['upper'].frames)}, "
           f"lower {len(ks['lower'].frames)}")
 
@@ -146,26 +158,32 @@ def main(argv=None) -> int:
     keyed[np.isin(np.arange(n), frames)] = True
     groups = {"all": np.ones((n, J), bool), "well-represented": well, "other": ~well,
               "occluded (truth)": ~visible, "non-keyframes": ~keyed}
-    print(f"{'method':<10} {'frames':<18} {'median px':>9} {'PCK@5%':>7} {'PCK@10%':>8} {'present':>8}")
+    log(f"{'method/keyframes':<12} {'frames':<18} {'median px':>9} {'PCK@5%':>7} {'PCK@10%':>8} {'present':>8}")
     results = {}
-    for method in T.METHODS:
-        t0 = time.perf_counter()
-        joints, conf = T.transfer_arrays(src, head, feet, lost, ks["upper"], ks["lower"], ann, edgels_of, method=method)
-        dt = time.perf_counter() - t0
-        results[method] = (joints, conf)
+    kpf = args.kpf
+    runs = [(m, kpf) for m in T.METHODS] + ([("full", 1)] if kpf != 1 else [])
+    for method, k in runs:
+        label = f"{method}/{k}kf"
+        t0, c0 = time.perf_counter(), time.process_time()
+        joints, conf = T.transfer_arrays(src, head, feet, lost, ks["upper"], ks["lower"], ann, edgels_of,
+                                         method=method, distances=D, keyframes_per_frame=k)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        results[label] = (joints, conf)
         for name, mask in groups.items():
             med, p5, p10, cov = scores(joints, t2d, height, mask)
-            print(f"{method:<10} {name:<18} {med:9.2f} {100 * p5:6.1f}% {100 * p10:7.1f}% {100 * cov:7.1f}%")
-        print(f"{'':<10} ({dt:.1f} s for {n} frames)")
+            log(f"{label:<12} {name:<18} {med:9.2f} {100 * p5:6.1f}% {100 * p10:7.1f}% {100 * cov:7.1f}%")
+            if name in ("all", "well-represented", "other", "occluded (truth)"):
+                figures[f"{label} {name}: median px / PCK@5% / PCK@10%"] = f"{med:.2f} / {100 * p5:.1f} / {100 * p10:.1f}"
+        log(f"{'':<12} ({dt:.1f} s wall, {dc:.1f} s CPU for {n} frames)")
 
     # Confidence as a predictor of error (full method).
-    joints, conf = results["full"]
+    joints, conf = results[f"full/{kpf}kf"]
     err = np.linalg.norm(joints - t2d, axis=2) / height[:, None]
     have = np.isfinite(err)
     for lo, hi in ((0, 0.3), (0.3, 0.6), (0.6, 0.8), (0.8, 1.01)):
         m = have & (conf >= lo) & (conf < hi)
         if m.any():
-            print(f"confidence [{lo:.1f},{hi:.1f}): {m.sum():6d} joints, PCK@5% {100 * (err[m] <= 0.05).mean():5.1f}%, "
+            log(f"confidence [{lo:.1f},{hi:.1f}): {m.sum():6d} joints, PCK@5% {100 * (err[m] <= 0.05).mean():5.1f}%, "
                   f"median {np.median(err[m]) * 100:.2f}% of height")
 
     # Proposals: each keyframe left out in turn, proposed from the others.
@@ -176,20 +194,24 @@ def main(argv=None) -> int:
         e = np.linalg.norm(pj - t2d[f], axis=1)
         hits += int((np.where(np.isfinite(e), e, np.inf) <= 0.05 * height[f]).sum())
         total += J
-    print(f"proposals (leave-one-keyframe-out, {len(frames)} keyframes): {100 * hits / total:.1f}% of joints "
+    log(f"proposals (leave-one-keyframe-out, {len(frames)} keyframes): {100 * hits / total:.1f}% of joints "
           f"within 5% of height")
+    figures["proposals within 5% of height (%)"] = 100 * hits / total
 
     if not args.no_timing:
         loops = args.loops
         big = Looped(src, loops)
-        t0 = time.perf_counter()
+        Dbig = {p: np.tile(D[p], (loops, loops)) for p in D}
+        t0, c0 = time.perf_counter(), time.process_time()
         T.transfer_arrays(big, np.tile(head, (loops, 1)), np.tile(feet, (loops, 1, 1)), np.tile(lost, loops),
-                          tile(ks["upper"], loops, n), tile(ks["lower"], loops, n), ann, edgels_of)
-        dt = time.perf_counter() - t0
-        print(f"timing: {len(big)} frames {src.size[0]}x{src.size[1]}, transfer (full; edge elements from the "
-              f"analysis, frames decoded here) {dt:.1f} s = {1e3 * dt / len(big):.1f} ms/frame "
-              f"[before it: analysis/localisation {t_loc:.1f} s, edge elements {t_edg:.1f} s for {n} frames]")
-    return 0
+                          tile(ks["upper"], loops, n), tile(ks["lower"], loops, n), ann, edgels_of,
+                          distances=Dbig, keyframes_per_frame=kpf)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        log(f"timing: {len(big)} frames {src.size[0]}x{src.size[1]}, transfer (full, {kpf} keyframes; edge elements "
+              f"from the analysis, frames decoded here) {dt:.1f} s wall, {dc:.1f} s CPU "
+              f"= {1e3 * dc / len(big):.1f} ms/frame CPU")
+        figures[f"time for {len(big)} frames, wall / CPU (s)"] = f"{dt:.1f} / {dc:.1f}"
+    return figures
 
 
 if __name__ == "__main__":

@@ -119,14 +119,19 @@ def link_quaternions(joints_3d: np.ndarray) -> np.ndarray:
     """
     d = link_directions(np.asarray(joints_3d, dtype=np.float64))       # (N, L, 3)
     n = d.shape[0]
-    prev = np.broadcast_to(REST_DIRECTION, (L, 3))
-    rot = None
-    quats = np.empty((n, L, 4))
-    for t in range(n):  # sequential by nature: each step starts from the previous rotation
-        step = minimal_rotation(prev, d[t])
-        rot = step if rot is None else step * rot
-        prev = rot.apply(REST_DIRECTION)
-        quats[t] = rot.as_quat(scalar_first=True)
+    prev = np.concatenate([np.broadcast_to(REST_DIRECTION, (1, L, 3)), d[:-1]])
+    steps = minimal_rotation(prev.reshape(-1, 3), d.reshape(-1, 3))  # frame-major, (N * L)
+    # Prefix products R[t] = step[t] * ... * step[0], by doubling (log2 N vectorised passes
+    # instead of N sequential ones).
+    rot = steps
+    k = 1
+    while k < n:
+        head = rot[:k * L]
+        rot = Rotation.concatenate([head, rot[k * L:] * rot[:(n - k) * L]])
+        k *= 2
+    # Rounding accumulated over the products: one last minimal correction onto each link.
+    rot = minimal_rotation(rot.apply(np.tile(REST_DIRECTION, (n * L, 1))), d.reshape(-1, 3)) * rot
+    quats = rot.as_quat(scalar_first=True).reshape(n, L, 4)
     # q and -q are one rotation; keep neighbours in one hemisphere for per-channel F-curves.
     flip = np.sum(quats[1:] * quats[:-1], axis=-1) < 0
     sign = np.concatenate([np.ones((1, L)), np.where(np.cumsum(flip, axis=0) % 2 == 1, -1.0, 1.0)])

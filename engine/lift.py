@@ -118,7 +118,52 @@ def scale_bounds(joints_2d: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return (np.linalg.norm(du, axis=-1) / lengths).max(axis=1)
 
 
-def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None, noise_px=0.0):
+def sequence_scale(joints_2d, confidence, lengths, noise_px, window: int) -> np.ndarray:
+    """Taylor's scale bound from every frame of a video, noise-discounted and smoothed.
+
+    Over a video nearly every link lies in the image plane at some time, so the per-frame
+    bound ``max_k (|du_k| - 2 sqrt(2) noise_px) / l_k`` (module docstring) is nearly tight on
+    most frames (Flamant's remark on Taylor); the camera's scale changes slowly, so its
+    running median over ``window`` frames is a steadier estimate than any one keyframe's.
+
+    Parameters
+    ----------
+    joints_2d : ndarray of shape (N, J, 2)
+    confidence : ndarray of shape (N, J)
+        Links with an end of confidence 0 are left out.
+    lengths : ndarray of shape (L,)
+    noise_px : float
+        2D noise (pixels, per coordinate).
+    window : int
+        Median window in frames (odd).
+
+    Returns
+    -------
+    s : ndarray of shape (N,)
+        Pixels per length unit; frames without any link are interpolated.
+
+    Raises
+    ------
+    EngineError
+        No frame has a link with both ends present.
+    """
+    from scipy.ndimage import median_filter
+    lengths = check_lengths(lengths)
+    x = np.asarray(joints_2d, dtype=np.float64)
+    ok = (np.asarray(confidence) > 0) & np.isfinite(x).all(-1)
+    both = ok[:, LINKS[:, 1]] & ok[:, LINKS[:, 0]]
+    d = np.linalg.norm(np.nan_to_num(x[:, LINKS[:, 1]] - x[:, LINKS[:, 0]]), axis=-1)
+    b = np.where(both, (d - 2.0 * np.sqrt(2.0) * float(noise_px)) / lengths, -np.inf).max(axis=1)
+    t = np.arange(len(b))
+    good = np.isfinite(b) & (b > 0)
+    if not good.any():
+        raise EngineError("no frame has a link with both ends in 2D: the scale cannot be bounded")
+    b = np.interp(t, t[good], b[good])
+    return median_filter(b, size=max(1, int(window) | 1), mode="nearest")
+
+
+def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None, noise_px=0.0,
+         scale=None):
     """Taylor's reconstruction of each keyframe's 3D pose.
 
     Parameters
@@ -137,6 +182,9 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None,
     noise_px : float or array_like of shape (K,)
         Click noise (pixels, per coordinate) discounted from projected lengths when bounding
         ``s`` (module docstring); 0 = Taylor's exact rule.
+    scale : array_like of shape (K,), optional
+        Use these scales instead of bounding ``s`` from each keyframe alone (e.g. from
+        :func:`sequence_scale`); links longer than ``s * l`` lie in the image plane.
 
     Returns
     -------
@@ -188,6 +236,11 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None,
     if degenerate.size:
         raise EngineError(f"keyframe {names[degenerate[0]]}: all joints coincide, no scale s exists")
     s = margin * s_min
+    if scale is not None:
+        s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (k,)).copy()
+        bad = np.flatnonzero(~(np.isfinite(s) & (s > 0)))
+        if bad.size:
+            raise EngineError(f"keyframe {names[bad[0]]}: scale must be positive, got {s[bad[0]]!r}")
 
     planar = d ** 2 / s[:, None] ** 2                                 # (K, L)
     # With noise_px = 0, s >= s_min makes the radicand >= 0 up to rounding; otherwise the

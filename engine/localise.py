@@ -62,7 +62,7 @@ MISS_SCORE = 0.15    # a candidate weaker than this share of the set-up response
                      # less than declaring the target missing for that frame
 FOLLOW_SCORE = 0.5   # the on-line follower trusts only detections this strong
 N_CANDIDATES = 8     # per target and frame
-FEET_BELOW_HEAD = 0.3  # a foot's centre lies at least this far (x H) below the head's
+FEET_BELOW_HEAD = 0.4  # a foot's centre lies at least this far (x H) below the head's: hip height
 MAX_FOOT_SPREAD = 0.9  # feet further apart than 0.9 H in the image are not one person's
 LOST_GRACE = 3       # frames of low confidence before the search widens to the whole frame
 
@@ -185,8 +185,10 @@ def _histogram(bins: np.ndarray, weights: np.ndarray) -> np.ndarray:
     h = np.bincount(bins.ravel(), weights=weights.ravel(), minlength=int(np.prod(_LAB_BINS)))
     h = h.reshape(_LAB_BINS) / max(h.sum(), 1e-12)
     # A patch of a few hundred pixels leaves most bins empty: spread each count over its
-    # neighbours so that slightly different shading of the same colour still scores.
-    return ndimage.gaussian_filter(h, 0.7, mode="constant")
+    # neighbours in lightness, so that the same colour under other shading still scores;
+    # hardly in chroma, where a neighbouring bin is another material (white shoe, cream
+    # racket strings) and the patch's own pixels already show its noise.
+    return ndimage.gaussian_filter(h, (0.7, 0.35, 0.35), mode="constant")
 
 
 def _ratio_histogram(bins: np.ndarray, fg: np.ndarray, bg: Sequence[np.ndarray]) -> np.ndarray:
@@ -626,8 +628,9 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
     head_motion = head_motion[:, 0]
 
     # feet: the set-up pair is (candidate 0 = left mark, candidate 1 = right mark).  A foot
-    # is not above the head: candidates higher than FEET_BELOW_HEAD * H under the head
-    # (the neck, a hand) are dropped; a foot kicked up to hip height still passes.
+    # is below the hips (0.935 - 0.530 = 0.405 H under the head centre): round blobs
+    # higher up (the neck, a hand, a racket head) are dropped.  A foot kicked above hip
+    # height is lost for those frames and filled in.
     head_filled = _fill(head, head_lost)
     for t, c in enumerate(cands):
         if t != frame:

@@ -67,12 +67,15 @@ CUTOFF_HZ = 6.0
 """Low-pass cut-off for joint trajectories (Winter 2009)."""
 DEFAULT_FPS = 25.0
 """Assumed frame rate when none is given (PAL, the paper's footage)."""
-PRIOR_WEIGHT = 0.1
-"""lsq: weight of the pull towards the smooth estimate relative to a 2D joint's: an order of
-magnitude weaker, so it decides only what the 2D cannot (depth, frames without 2D).  The
-data-driven alternative (``prior_weight="auto"``, :func:`prior_weights`) measured better with
-exact key poses (21 vs 33 mm PA-MPJPE on the 300-frame scene) but worse with simulated clicks
-(105 vs 99 mm): a key pose's depth error is larger than its image-plane error shows."""
+PRIOR_WEIGHT = 0.3
+"""lsq: weight of the pull towards the smooth estimate relative to a 2D joint's: clearly
+weaker, so the 2D joints rule what they see, while the smooth estimate keeps what they cannot
+(depth, frames without 2D).  Chosen among 0.1, 0.3, 1 and the data-driven ``"auto"``
+(:func:`prior_weights`) on two scenes (measured PA-MPJPE / sequence MPJPE, mm): the
+120-frame small scene with the transfer stage's 2D, 98.9/128.7, 91.3/128.1, 90.7/129.8,
+97.7/129.4 (smooth estimate alone 91.8/131.3); the 300-frame scene with truth 2D + 2 px,
+77.6/116.6, 76.4/127.5, 78.9/135.8, 77.1/133.1 (alone 85.3/142.6).  0.1 lets the fit trade
+depth for 2D noise, 1 keeps key-pose errors."""
 PRIOR_MAX = 3.0
 """lsq, ``prior_weight="auto"``: the pull never weighs more than 3 2D joints' worth."""
 OUTLIER_Z = 5.0
@@ -501,7 +504,7 @@ def _levenberg_marquardt(prob, max_iter, tol=1e-2):
     theta = np.zeros(prob.n * prob.NV)
     r = prob.residuals(theta)
     cost = _robust_cost(r, n_data)
-    mu = 1e-6
+    mu = 1e-2
     it = 0
     for it in range(1, max_iter + 1):
         jac = prob.jacobian(theta)
@@ -537,7 +540,7 @@ def _levenberg_marquardt(prob, max_iter, tol=1e-2):
             break
         theta = theta + step
         done = cost - c_new < tol * cost
-        r, cost, mu = r_new, c_new, max(mu / 10.0, 1e-12)
+        r, cost, mu = r_new, c_new, max(mu / 3.0, 1e-12)
         if done:
             break
     return theta, it
@@ -581,7 +584,7 @@ def prior_weights(initial, joints_2d, confidence, sigma_px, fps) -> np.ndarray:
 
 
 def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PRIOR_WEIGHT,
-              sigma_px=None, window=WINDOW, max_iter=10, start=None, progress=None):
+              sigma_px=None, window=WINDOW, max_iter=10, start=None, only=None, progress=None):
     """Least-squares fit of the skeleton to the 2D joints (module docstring).
 
     Parameters
@@ -606,6 +609,9 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         Levenberg-Marquardt iteration cap per window.
     start : ndarray of shape (N, J, 3), optional
         Where to start the search (default ``initial``); the prior stays ``initial``.
+    only : ndarray of shape (N,), bool, optional
+        Solve only the windows holding one of these frames; the others are returned as
+        ``nan`` (the caller keeps what it had), ``info["solved"]`` says which frames were.
     progress : callable, optional
 
     Returns
@@ -614,7 +620,7 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         Pelvis ``z = 0``, ``pixel = scale * (x, y)``.
     scale : ndarray of shape (N,)
     info : dict
-        ``sigma_px``, ``iterations`` (summed over windows).
+        ``sigma_px``, ``iterations`` (summed over windows), ``solved (N,) bool``.
     """
     x3, x2, conf = _check(initial, joints_2d, confidence)
     lengths = check_lengths(lengths)
@@ -644,12 +650,17 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     off = np.empty((n, 2))
     nfev = 0
     starts = list(range(0, n, core))
+    solved = np.zeros(n, bool)
+    P[:], scale[:], off[:] = np.nan, np.nan, np.nan
     for i, a in enumerate(starts):
         b = min(a + core, n)
         lo, hi = max(0, a - pad), min(n, b + pad)
+        if only is not None and not np.asarray(only)[lo:hi].any():
+            continue
+        solved[a:b] = True
         # Seam continuity: the left padding starts from what the previous window solved.
         d_init = d0[lo:hi].copy()
-        if a > 0:
+        if a > 0 and solved[a - 1]:
             d_init[:a - lo] = link_directions(P[lo:a])
         Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
                                         conf[lo:hi], lengths, ws, wp[lo:hi], sigma, s_ref, max_iter)
@@ -658,7 +669,7 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
         report(progress, i + 1, len(starts), "refining (lsq)")
     joints = P.copy()
     joints[..., :2] += (off / scale[:, None])[:, None, :]
-    return joints, scale, {"sigma_px": sigma, "iterations": nfev}
+    return joints, scale, {"sigma_px": sigma, "iterations": nfev, "solved": solved}
 
 
 def reprojection_outliers(joints_3d, scale, joints_2d, confidence, sigma_px) -> np.ndarray:
@@ -712,8 +723,12 @@ def refine(initial, joints_2d, confidence, lengths, solver="lsq", fps=None, prog
         if more.any():
             outlier |= more
             use = np.where(outlier, 0.0, conf)
-            joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma,
-                                            start=joints, progress=progress)
+            # Re-solve only the windows that lost a joint: the others see the same data and
+            # would start where they ended.
+            again, s2, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma, start=joints,
+                                        only=more.any(axis=1), progress=progress)
+            joints = np.where(info["solved"][:, None, None], again, joints)
+            scale = np.where(info["solved"], s2, scale)
             iters += info["iterations"]
     return {"joints_3d": joints, "scale": scale, "outlier": outlier, "sigma_px": sigma,
             "seconds": time.perf_counter() - t0, "iterations": iters}

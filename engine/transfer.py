@@ -19,11 +19,21 @@ keyframe assigned to it and its lower-body joints from the lower-body one.  For 
 4. *Confidence* in [0, 1]: share of the neighbourhood matched, correlation score, agreement
    of transfer and refinement (:func:`joint_confidence`).
 
+Beyond the paper, :func:`transfer` also transfers each part from the next nearest keyframe in
+the part's distance matrix D (:data:`KEYFRAMES_PER_FRAME`, :func:`candidate_keyframes`) and
+averages it in with weight ``exp(-(d - d_assigned) / beta)``: the click errors of two similar
+keyframes are independent, so the mean halves their variance, which matters most for joints
+nobody can see (marked by guess).  ``keyframes_per_frame=1`` is the paper exactly.
+
 Missing joints.  ``joints_2d`` is NaN exactly where ``confidence`` is 0, and a joint is missing
-when its keyframe has no annotation for it (or the annotation lies outside the keyframe
-image), when it lands outside the frame, when the frame failed to decode, or when the subject
-was lost there (``Localisation.lost``).  Other joints always get a finite position and a
-confidence > 0.
+when its (assigned) keyframe has no annotation for it (or the annotation lies outside the
+keyframe image), when the keyframe is not annotated at all, when it lands outside the frame,
+or when the analysis flagged the frame (decode failure, subject lost, no subject colour).
+Other joints always get a finite position and a confidence > 0.
+
+The matching uses one k-d tree per frame over (x, y, label) rather than
+:func:`engine.edgels.match_edgels` (one tree per label per call), because the transfer
+re-matches every joint's neighbourhood several times against the same frame.
 
 All lengths are fractions of the subject's image height ``H`` (head centre to the midpoint of
 the feet in the frame), so nothing depends on resolution or on a particular clip.
@@ -39,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from . import EngineError
 from .progress import report
-from .skeleton import J, JOINT_NAMES, LINKS, LOWER_BODY, UPPER_BODY, L
+from .skeleton import J, LINKS, LOWER_BODY, UPPER_BODY, L
 
 # -- parameters, as fractions of H (head-to-feet height in the frame) unless said otherwise ----
 RADIUS = 0.10
@@ -52,15 +62,10 @@ OTHER_LINK_WEIGHT = 0.25
 """Weight of a nearby edge element that belongs to a link not meeting at the joint."""
 OTHER_PART_WEIGHT = 0.25
 """Weight of an edge element of the other body part (its pose comes from another keyframe)."""
-ICP_ITERATIONS = 4
+ICP_ITERATIONS = 2
+"""Re-matching rounds after the weighted-median start (more changed nothing measurable)."""
 CONVERGED = 0.1
 """Re-matching stops once no joint's shift changes by more than this (px)."""
-VOTE_REACH = 0.16
-"""Largest shift the consensus vote considers (twice the correspondence reach); 0 = start
-from the weighted median of nearest correspondences instead."""
-VOTE_CELL = 0.01
-"""Vote accumulator cell."""
-VOTE_NEIGHBOURS = 24
 PATCH = 0.035
 """Half-size of the appearance patch around a joint."""
 SEARCH = 0.035
@@ -78,7 +83,7 @@ AGREE = 0.04
 MIN_HEIGHT_PX = 8.0
 """Below this head-to-feet height the subject cannot be transferred (a lost frame)."""
 
-KEYFRAMES_PER_FRAME = 3
+KEYFRAMES_PER_FRAME = 2
 """Keyframes combined per frame and body part: the assigned one and the next nearest in D.
 1 is the paper's method exactly; more average out the annotation errors of similar keyframes."""
 PRIOR_MIN = 0.05
@@ -326,69 +331,6 @@ class FrameEdgels:
         return np.where(ok.any(axis=1), safe[np.arange(n), first], -1)
 
 
-    def candidates(self, points, tangents, labels, max_distance: float, k: int):
-        """Up to ``k`` compatible frame edge elements per query (same label, within 45 degrees
-        and ``max_distance``), nearest first.
-
-        Returns
-        -------
-        index : ndarray of shape (P, k), int
-            -1 where there are fewer candidates.
-        """
-        n = points.shape[0]
-        if self.tree is None or n == 0:
-            return np.full((n, k), -1, np.int64)
-        q = np.column_stack([points, np.asarray(labels, float) * _LABEL_GAP])
-        kk = min(k, self.points.shape[0])
-        dist, idx = self.tree.query(q, k=kk, distance_upper_bound=max_distance)
-        dist, idx = dist.reshape(n, kk), idx.reshape(n, kk)
-        found = np.isfinite(dist)
-        safe = np.where(found, idx, 0)
-        ok = found & (np.einsum("pkc,pc->pk", self.tangents[safe], tangents) >= _COS_MAX_ANGLE)
-        out = np.full((n, k), -1, np.int64)
-        out[:, :kk] = np.where(ok, safe, -1)
-        return out
-
-
-def _vote_shift(frame: FrameEdgels, q, tan, lab, w, g, n: int, reach: float, height: float) -> np.ndarray:
-    """Consensus translation per joint: the peak of the weighted votes of all compatible
-    correspondences within ``reach`` (a Hough accumulator of displacements).
-
-    An edge element votes along the whole stretch of compatible frame boundary near it, so a
-    straight edge votes a line of shifts; lines of differently oriented edges cross at the
-    joint's true shift.  A broad prior (sigma ``reach / 2``) prefers the smaller of equal peaks.
-
-    Returns
-    -------
-    ndarray of shape (n, 2)
-    """
-    from scipy.ndimage import gaussian_filter
-
-    idx = frame.candidates(q, tan, lab, reach, VOTE_NEIGHBOURS)
-    ok = idx >= 0
-    shift = np.zeros((n, 2))
-    if not ok.any():
-        return shift
-    cell = max(VOTE_CELL * height, 0.75)
-    half = int(np.ceil(reach / cell))
-    size = 2 * half + 1
-    p_rows, p_cols = np.nonzero(ok)
-    d = frame.points[idx[p_rows, p_cols]] - q[p_rows]
-    cnt = ok.sum(axis=1)
-    vote = (w / np.maximum(cnt, 1))[p_rows]            # each element casts one vote in total
-    ij = np.clip(np.rint(d / cell).astype(np.int64) + half, 0, size - 1)
-    flat = (g[p_rows] * size + ij[:, 1]) * size + ij[:, 0]
-    acc = np.bincount(flat, weights=vote, minlength=n * size * size).reshape(n, size, size)
-    acc = gaussian_filter(acc, sigma=(0, 1.0, 1.0), mode="constant")
-    r = (np.arange(size) - half) * cell
-    acc *= np.exp(-0.5 * (r[None, :, None] ** 2 + r[None, None, :] ** 2) / (0.5 * reach) ** 2)
-    best = acc.reshape(n, -1).argmax(axis=1)
-    by, bx = np.divmod(best, size)
-    has = acc.reshape(n, -1).max(axis=1) > 0
-    shift[has] = np.column_stack([r[bx], r[by]])[has]
-    return shift
-
-
 def _weighted_median(values: np.ndarray, weights: np.ndarray, groups: np.ndarray, n: int) -> np.ndarray:
     """Weighted median of ``values (P,)`` within each of ``n`` groups; 0 for empty groups."""
     out = np.zeros(n)
@@ -470,11 +412,8 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
         gi, wi = g[ok], w0[ok]
         d = frame.points[idx[ok]] - q[ok]                                  # (P', 2)
         if it == 0:
-            if VOTE_REACH > 0:
-                shift = _vote_shift(frame, pts, tan, lab, w0, g, n, VOTE_REACH * height, height)
-            else:
-                shift = shift + np.column_stack([_weighted_median(d[:, 0], wi, gi, n),
-                                                 _weighted_median(d[:, 1], wi, gi, n)])
+            shift = shift + np.column_stack([_weighted_median(d[:, 0], wi, gi, n),
+                                             _weighted_median(d[:, 1], wi, gi, n)])
             continue
         nrm = frame.tangents[idx[ok]][:, ::-1] * np.array([-1.0, 1.0])     # unit normals
         r = (nrm * d).sum(1)
@@ -488,7 +427,9 @@ def estimate_translations(model: KeyframeModel, A: np.ndarray, frame: FrameEdgel
         np.add.at(Msum, gi, wt[:, None, None] * nn)
         np.add.at(bsum, gi, wt[:, None] * np.einsum("pab,pb->pa", nn, d))
         good = totals > 0
-        Msum[~good] = np.eye(2)
+        # A joint with no weighted evidence this round (no matches, or all rejected) has
+        # Msum = bsum = 0: the ridge makes its step exactly 0 instead of a singular solve.
+        Msum += 1e-9 * np.eye(2)[None]
         step = np.linalg.solve(Msum, bsum[..., None])[..., 0]
         shift = shift + step
         inlier = np.zeros(n)

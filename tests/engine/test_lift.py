@@ -118,3 +118,25 @@ def test_margin_below_one_rejected():
     x2, flags, lengths = _one_pose()
     with pytest.raises(EngineError, match="margin"):
         lift(x2, flags, lengths, margin=0.9)
+
+
+def test_sequence_scale_recovers_the_camera_scale():
+    from keypose.engine.lift import sequence_scale
+    rng = np.random.default_rng(13)
+    lengths = default_limb_lengths()
+    n = 40
+    d = rng.normal(size=(n, L, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d[:, 9, 2] = 0.0                                   # every frame: one thigh in the image plane
+    d[:, 9] /= np.linalg.norm(d[:, 9], axis=-1, keepdims=True)
+    d[:, np.arange(L) != 9, :2] *= 0.7                 # the others tilted out of it
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    poses = forward_kinematics(np.zeros((n, 3)), d, lengths)
+    s_true = np.linspace(100.0, 130.0, n)              # the person walks towards the camera
+    x2 = project(poses, s_true, np.zeros((n, 2)))
+    conf = np.ones((n, 15))
+    conf[5] = 0.0                                      # a frame without 2D is interpolated
+    s = sequence_scale(x2, conf, lengths, noise_px=0.0, window=5)
+    np.testing.assert_allclose(s, s_true, rtol=0.01)
+    with pytest.raises(EngineError, match="no frame has a link"):
+        sequence_scale(x2, np.zeros((n, 15)), lengths, noise_px=0.0, window=5)

@@ -200,3 +200,13 @@ def test_small_scene_truth_2d(small_scene):
     assert px(res["joints_3d"]) < min(px(res["initial_joints_3d"]), 1.5 * sigma)
     assert pa < 1.05 * pa0                           # and no worse in 3D (depth is the key poses')
     assert pa < 250.0                                # mm: a human-shaped, roughly right motion
+
+
+def test_sequence_scale_option():
+    truth, x2, ks, ann = scene(n=60, step=6)
+    res = reconstruct(x2, np.ones((60, J)), ks, ann, fps=FPS, scale_from="sequence", click_noise=0.0)
+    validate(res)
+    err = np.linalg.norm(rel(res["joints_3d"]) - rel(truth), axis=-1).mean()
+    assert err < 0.05                                # metres, exact orthographic data
+    with pytest.raises(EngineError, match="scale_from"):
+        reconstruct(x2, np.ones((60, J)), ks, ann, scale_from="magic")

@@ -402,3 +402,55 @@ def test_small_scene_proposals(analysed_small):
     assert np.mean(hits) >= 0.6
     with pytest.raises(EngineError, match="no other keyframe"):
         T.propose(int(frames[0]), src, an, annotate_sim.simulate(truth, [frames[0]]))
+
+
+def test_joint_without_correspondences_keeps_the_aligned_copy():
+    """A limb whose colour region is absent in the frame gives no evidence: no shift, no error."""
+    key = pose_array()
+    img_k, ek = figure_edgels(key)
+    img_f, lab_f = draw(key + (2.0, 1.0))
+    lab_f[lab_f == 6] = 9                          # forearms and hands in a colour the keyframe lacks
+    ef = edgels_from_labels(lab_f)
+    kh, kf = head_feet(key)
+    model = T.keyframe_model(0, img_k, ek, key, kh, kf)
+    copy, _ = T.transfer_frame(model, model, None, ef, kh, kf, method="copy")
+    moved, conf = T.transfer_frame(model, model, None, ef, kh, kf, method="transfer")
+    w = [JI["l_wrist"], JI["r_wrist"]]
+    np.testing.assert_allclose(moved[w], copy[w], atol=1e-6)
+    assert np.all(conf[w] > 0) and np.all(conf[w] < conf[JI["head"]])
+    assert np.linalg.norm(moved[JI["neck"]] - (key[JI["neck"]] + (2.0, 1.0))) < 1.0
+
+
+def test_candidate_keyframes_rank_by_distance():
+    t = np.arange(10, dtype=float)
+    D = np.abs(t[:, None] - t[None, :])
+    kset = KeyframeSet(frames=np.array([1, 5, 8]), assign=np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 2]),
+                       well=np.ones(10, bool), interp=np.zeros(10, bool), beta=2.0, cost=0.0)
+    frames, prior = T.candidate_keyframes(kset, D, 2)
+    np.testing.assert_array_equal(frames[:, 0], [1, 1, 1, 1, 5, 5, 5, 8, 8, 8])
+    np.testing.assert_array_equal(frames[[3, 6, 9], 1], [5, 8, 5])
+    np.testing.assert_allclose(prior[3], [1.0, np.exp(-(2 - 2) / 2.0)])   # frame 3: 1 and 5 both 2 away
+    np.testing.assert_allclose(prior[9], [1.0, np.exp(-(4 - 1) / 2.0)])
+    frames1, prior1 = T.candidate_keyframes(kset, None, 3)
+    assert frames1.shape == (10, 1) and np.all(prior1 == 1)
+
+
+def test_two_keyframes_average_their_annotation_errors():
+    key = pose_array()
+    img_k, ek = figure_edgels(key)
+    kh, kf = head_feet(key)
+    off = np.zeros((J, 2))
+    off[JI["l_elbow"]] = (2.0, -1.5)               # a click error on one keyframe ...
+    a = T.keyframe_model(0, img_k, ek, key + off, kh, kf)
+    b = T.keyframe_model(1, img_k, ek, key - off, kh, kf)   # ... and the opposite on its twin
+    truth = key + (3.0, 0.0)
+    img_f, ef = figure_edgels(truth)
+    fh, ff = head_feet(truth)
+    one, _ = T.transfer_frame(a, a, img_f, ef, fh, ff, method="transfer")
+    both, conf = T.transfer_frame([(a, 1.0), (b, 1.0)], [(a, 1.0), (b, 1.0)], img_f, ef, fh, ff, method="transfer")
+    e = JI["l_elbow"]
+    assert np.linalg.norm(one[e] - truth[e]) > 2.0
+    assert np.linalg.norm(both[e] - truth[e]) < 0.5
+    # A zero prior leaves the second keyframe out.
+    only_a, _ = T.transfer_frame([(a, 1.0), (b, 0.0)], None, img_f, ef, fh, ff, method="transfer")
+    np.testing.assert_allclose(only_a[T.UPPER_BODY], one[T.UPPER_BODY])

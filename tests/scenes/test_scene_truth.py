@@ -193,9 +193,11 @@ OPTIONS_SCENE = ("--bvh", "scenes/motion/cmu_002_07.bvh", "--frames", "40:52", "
 
 
 def _court_residual(img):
+    """Robust sigma (1.4826 MAD) of the court pixels about the court colour (edges blend)."""
     lab, names = _labels(img)
     court = lab == names.index("court")
-    return (img[court].astype(float) - palette.COLOURS["court"][::-1]).std()
+    res = img[court].astype(float) - palette.COLOURS["court"][::-1]
+    return 1.4826 * np.median(np.abs(res - np.median(res, axis=0)))
 
 
 def test_options_racket_noise_mp4_static(scene_factory, small_scene):
