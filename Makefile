@@ -34,7 +34,7 @@ demo: $(STAMP)
 	$(PY) -m addon.demo --out out/demo
 
 scene: $(STAMP)
-	$(PY) -m scenes.build --bvh scenes/motion/cmu_002_07.bvh --out $(SCENE) --frames 1:300
+	$(PY) -m scenes.build --bvh scenes/motion/cmu_002_07.bvh --out $(SCENE) --frames 0:300
 
 bench: $(STAMP)
 	$(PY) -m bench.run

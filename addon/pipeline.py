@@ -418,8 +418,8 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     from ..engine.analyse import analyse
     cache = settings.out / "cache"
     try:
-        analysis = timed("analyse", analyse, source, setup, cache, settings.alpha, settings.T, settings.beta,
-                         progress)
+        analysis = timed("analyse", analyse, source, setup, cache_dir=cache, alpha=settings.alpha, T=settings.T,
+                         beta=settings.beta, progress=progress)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
     for warning in getattr(analysis, "warnings", None) or []:

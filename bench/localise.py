@@ -86,11 +86,19 @@ def run(scene=None, setup_frame: int = 0, loop: int = 1, log=print) -> dict:
 
     e_head, e_feet = accuracy(loc, truth, n)
     ok = (e_head < 0.05) & (e_feet.max(axis=1) < 0.05)
+    # Left/right ignored (the distance matrices align on the feet's midpoint), and the feet
+    # scored only where the truth sees the ankle (a hidden foot is filled in, not found).
+    _, e_swap = accuracy(type(loc)(**{**loc.arrays(), "feet": loc.feet[:, ::-1]}), truth, n)
+    unordered = np.minimum(e_feet.max(axis=1), e_swap.max(axis=1)) < 0.05
+    names = list(truth["joint_names"])
+    seen = truth["visible"][:n][:, [names.index("l_ankle"), names.index("r_ankle")]].astype(bool)
     fig = {"frames": n, "size": f"{src.size[0]}x{src.size[1]}",
            "head within 5% H": float(np.mean(e_head < 0.05)),
            "left foot within 5% H": float(np.mean(e_feet[:, 0] < 0.05)),
            "right foot within 5% H": float(np.mean(e_feet[:, 1] < 0.05)),
            "all three within 5% H": float(ok.mean()),
+           "feet within 5% H, left/right ignored": float(unordered.mean()),
+           "visible feet within 5% H": float((e_feet[seen] < 0.05).mean()),
            "median head error / H": float(np.median(e_head)),
            "median foot error / H": float(np.median(e_feet)),
            "lost frames": int(loc.lost.sum()),
@@ -101,7 +109,8 @@ def run(scene=None, setup_frame: int = 0, loop: int = 1, log=print) -> dict:
            "ms/frame track (cpu)": 1000 * c_track / n,
            "windowed share": windowed / n}
     log(f"within 5% of height: head {fig['head within 5% H']:.3f}  left foot {fig['left foot within 5% H']:.3f}"
-        f"  right foot {fig['right foot within 5% H']:.3f}  all three {ok.mean():.3f}")
+        f"  right foot {fig['right foot within 5% H']:.3f}  all three {ok.mean():.3f};  feet with"
+        f" left/right ignored {unordered.mean():.3f};  visible feet {fig['visible feet within 5% H']:.3f}")
     log(f"median error / height: head {np.median(e_head):.4f}  feet {np.median(e_feet):.4f};"
         f"  95th pct head {np.percentile(e_head, 95):.4f}  feet {np.percentile(e_feet, 95):.4f}")
     log(f"lost frames {fig['lost frames']}, hidden-foot frames {fig['hidden-foot frames']},"

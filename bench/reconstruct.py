@@ -3,6 +3,7 @@
 Runs by hand, prints figures (no assertions)::
 
     nice .venv/bin/python bench/reconstruct.py [--truth out/scenes/cmu_002_07_300/truth.npz]
+    nice .venv/bin/python bench/reconstruct.py --run OUT --truth out/scenes/small/truth.npz
 
 The 2D joints of every frame come from the scene's truth (plus noise), standing in for the 2D
 transfer stage; keyframes are chosen by :func:`engine.keyframes.select_keyframes` on a distance
@@ -12,8 +13,9 @@ annotations come from the simulated annotator on those keyframes.
 Cases:
   oracle     truth 2D on every frame, every frame a keyframe with correct flags, truth limb
              lengths: only orthographic-vs-perspective error is left.
-  noisy      truth 2D + 2 px noise on every frame, simulated annotator (2 px, default lengths,
-             flags) on the keyframes only.
+  noisy      truth 2D + 2 px noise on every frame, simulated annotator (2 px, flags) on the
+             keyframes only; limb lengths (--lengths) estimated from the 2D ("footage"), the
+             anthropometric "table", or the scene's "truth".
   outliers   as noisy, with 10% of frames' 2D joints replaced by random image positions.
   speed      the 300 frames looped 6x (1800 frames): lift + interpolation + refinement.
 """
@@ -31,8 +33,10 @@ sys.path.insert(0, str(ROOT_DIR))
 
 from engine import annotate_sim, keyframes as kf, metrics  # noqa: E402
 from engine.annotations import Annotations  # noqa: E402
+from engine.limb_lengths import estimate_from_2d  # noqa: E402
 from engine.reconstruct import reconstruct  # noqa: E402
-from engine.skeleton import J, JOINT_INDEX, LOWER_BODY, ROOT, UPPER_BODY, bone_lengths  # noqa: E402
+from engine.skeleton import (J, JOINT_INDEX, LINK_NAMES, LOWER_BODY, ROOT, UPPER_BODY,  # noqa: E402
+                             bone_lengths, default_limb_lengths)
 
 
 def pose_distance(x2, joints):
@@ -76,12 +80,63 @@ def line(name, res, truth_cam, seconds=None):
     return pa
 
 
+def from_run(run_dir, truth_path, lengths_list, seed=0):
+    """Re-run the 3D stage on a batch run's own inputs (its transfer 2D, keyframes, annotations)
+    and on controlled substitutes, to see which input limits the refinement."""
+    from engine import annotations as annotations_io
+    run = Path(run_dir)
+    res0 = dict(np.load(run / "result.npz"))
+    truth = dict(np.load(truth_path))
+    cam, fps = truth["joints_cam"], float(truth["fps"])
+    ann = annotations_io.load(run / "annotations.json")
+    up, lo = res0["keyframes_upper"], res0["keyframes_lower"]
+    ks = None
+    for f in sorted((run / "cache").glob("keyframes-*.npz")):
+        z = np.load(f)
+        if np.array_equal(z["upper_frames"], up) and np.array_equal(z["lower_frames"], lo):
+            ks = {p: kf.from_arrays(z, p + "_") for p in ("upper", "lower")}
+    if ks is None:
+        raise SystemExit(f"{run}: no cached keyframe sets matching the result")
+    x2, conf = res0["joints_2d"], res0["confidence"]
+    err2d = np.linalg.norm(x2 - truth["joints_2d"], axis=-1)
+    print(f"run {run}: {len(x2)} frames, transfer 2D error mean {np.nanmean(err2d):.2f} px "
+          f"(median {np.nanmedian(err2d):.2f}, 95% {np.nanpercentile(err2d, 95):.2f}), "
+          f"person ~{np.median(truth['height_px']):.0f} px")
+    flags = annotate_sim.depth_flags(cam)
+    frames = np.asarray(ann.frames)
+    wrong = (np.asarray(ann.depth) != flags[frames]).mean() * 100
+    print(f"annotated frames {len(frames)}; their depth flags differ from the truth's on {wrong:.1f}% of links")
+    rng = np.random.default_rng(seed)
+    sigma = annotate_sim.noise_scale(truth["width"], truth["height"], 2.0)
+    truth_lengths = bone_lengths(cam).mean(0)
+    inputs = {"transfer2D": (x2, conf),
+              "truth2D+2px": (truth["joints_2d"] + rng.normal(scale=sigma, size=x2.shape), np.ones_like(conf))}
+    for label, (xx, cc) in inputs.items():
+        for lengths in lengths_list:
+            choice = truth_lengths if lengths == "truth" else lengths
+            for solver in ("none", "paper", "lsq"):
+                res = reconstruct(xx, cc, ks, ann, solver=solver, fps=fps, lengths=choice)
+                pa = line(f"{label}/{lengths}/{solver}", res, cam)
+                if solver != "none":
+                    pa0 = evaluate(res, cam, "initial_joints_3d")[0]
+                    print(f"{'':22s} refined / interpolated = {pa / pa0:.3f}")
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--truth", default=str(ROOT_DIR / "out/scenes/cmu_002_07_300/truth.npz"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--lengths", nargs="+", default=["footage", "table", "truth"],
+                    choices=["footage", "table", "truth"],
+                    help="limb lengths of the noisy cases (engine.reconstruct lengths=; 'truth' = the "
+                         "scene's mean bone lengths); the first is used for the outlier, gap and speed cases")
+    ap.add_argument("--run", help="a batch run's output folder (result.npz, annotations.json, cache/): "
+                                   "re-run the 3D stage on its transfer 2D (with --truth its scene's truth.npz)")
     args = ap.parse_args(argv)
+    if args.run:
+        return from_run(args.run, args.truth, args.lengths, args.seed)
     truth = dict(np.load(args.truth))
     fps = float(truth["fps"])
     x2 = truth["joints_2d"]
@@ -114,10 +169,23 @@ def main(argv=None):
     print(f"keyframes: upper {len(ks['upper'].frames)}, lower {len(ks['lower'].frames)}, "
           f"annotated {len(frames)} ({100 * len(frames) / n:.1f}% of frames); T = {ks['upper'].T}")
     clean = {}
-    for solver in ("none", "paper", "lsq"):
-        t0 = time.perf_counter()
-        res = reconstruct(noisy, conf, ks, ann, solver=solver, fps=fps)
-        clean[solver] = line(f"noisy/{solver}", res, cam, time.perf_counter() - t0)
+    truth_lengths = bone_lengths(cam).mean(0)
+    est, info = estimate_from_2d(noisy, conf, fps)
+    g = np.exp(np.median(np.log(est / truth_lengths)))
+    print("footage lengths vs truth (common scale removed), per link: " + ", ".join(
+        f"{n.split('-')[1]} {100 * (e / (g * t) - 1):+.0f}%" for n, e, t in zip(LINK_NAMES, est, truth_lengths)))
+    print("table   lengths vs truth (common scale removed), per link: " + ", ".join(
+        f"{n.split('-')[1]} {100 * (e / (gt * t) - 1):+.0f}%" for gt in
+        [np.exp(np.median(np.log(default_limb_lengths() / truth_lengths)))]
+        for n, e, t in zip(LINK_NAMES, default_limb_lengths(), truth_lengths)))
+    for lengths in args.lengths:
+        choice = truth_lengths if lengths == "truth" else lengths
+        for solver in ("none", "paper", "lsq"):
+            t0 = time.perf_counter()
+            res = reconstruct(noisy, conf, ks, ann, solver=solver, fps=fps, lengths=choice)
+            pa = line(f"noisy/{lengths}/{solver}", res, cam, time.perf_counter() - t0)
+            if lengths == args.lengths[0]:
+                clean[solver] = pa
 
     # Gross outliers on 10% of frames.
     bad = rng.choice(n, size=n // 10, replace=False)
@@ -125,8 +193,8 @@ def main(argv=None):
     corrupt[bad] = rng.uniform([0, 0], [truth["width"], truth["height"]], size=(len(bad), J, 2))
     for solver in ("paper", "lsq"):
         t0 = time.perf_counter()
-        res = reconstruct(corrupt, conf, ks, ann, solver=solver, fps=fps)
-        pa = line(f"outliers10%/{solver}", res, cam, time.perf_counter() - t0)
+        res = reconstruct(corrupt, conf, ks, ann, solver=solver, fps=fps, lengths=args.lengths[0])
+        pa = line(f"outliers10%/{args.lengths[0]}/{solver}", res, cam, time.perf_counter() - t0)
         caught = res["outlier"][bad].mean() * 100
         false = res["outlier"][np.setdiff1d(np.arange(n), bad)].mean() * 100
         print(f"{'':22s} PA rise over clean {100 * (pa / clean[solver] - 1):+.1f}%  "
@@ -136,7 +204,7 @@ def main(argv=None):
     gap_conf = conf.copy()
     g0 = n // 2
     gap_conf[g0:g0 + int(fps)] = 0.0
-    res = reconstruct(noisy, gap_conf, ks, ann, solver="lsq", fps=fps)
+    res = reconstruct(noisy, gap_conf, ks, ann, solver="lsq", fps=fps, lengths=args.lengths[0])
     line("gap1s/lsq", res, cam)
     sl = slice(g0, g0 + int(fps))
     print(f"{'':22s} in the gap: PA {np.nanmean(metrics.pa_mpjpe(res['joints_3d'][sl], cam[sl])):.1f} mm, "
@@ -166,7 +234,7 @@ def main(argv=None):
     import os
     for solver in ("paper", "lsq"):
         t0, c0 = time.perf_counter(), time.process_time()
-        reconstruct(loop, np.ones((len(loop), J)), ks6, ann6, solver=solver, fps=fps)
+        reconstruct(loop, np.ones((len(loop), J)), ks6, ann6, solver=solver, fps=fps, lengths=args.lengths[0])
         print(f"speed/{solver}: {len(loop)} frames in {time.perf_counter() - t0:.2f} s wall, "
               f"{time.process_time() - c0:.2f} s CPU (lift + interpolation + refinement + link rotations; "
               f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")

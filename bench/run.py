@@ -127,7 +127,8 @@ def clips(names=None, max_frames=None) -> list:
         unknown = want - {c[0] for c in out}
         if unknown:
             raise SystemExit(f"bench.run: unknown clip(s) {sorted(unknown)}; have {[c[0] for c in out]}")
-        out = [c for c in out if c[0] in want]
+        by_name = {c[0]: c for c in out}
+        out = [by_name[n] for n in names]  # in the order asked
     if max_frames:
         out = [(n, b, opts[:2] + ["--frames", f"0:{max_frames}"]) for n, b, opts in out]
     return out
@@ -188,7 +189,7 @@ def run_stage(module_name: str, scenes: dict, log=print) -> dict:
             rc = mod.main([]) if hasattr(mod, "main") else None
         return {"all": {"output": buf.getvalue().strip(), **({"exit": rc} if rc else {})}}
     params = inspect.signature(fn).parameters
-    if "scene" in params:
+    if "scene" in params and scenes:
         return {name: fn(scene=path) for name, path in scenes.items()}
     return {"all": fn()}
 
@@ -237,6 +238,30 @@ def main(argv=None) -> int:
     print(f"machine: {info}")
     sections, scenes = [], {}
     t_all = time.monotonic()
+    stage_sections = []
+
+    def publish(final: bool) -> None:
+        """Rewrite the block with what is measured so far (a long run shows partial tables)."""
+        state = "" if final else " **Partial: still running.**"
+        body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
+                f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
+                f"Python {info['python']}. {time.monotonic() - t_all:.0f} s so far.{state} Command: "
+                f"`python -m bench.run {' '.join(argv if argv is not None else sys.argv[1:])}` (scenes at {args.size}"
+                f"{f', cut to {args.max_frames} frames' if args.max_frames else ''}).\n",
+                "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, table limb lengths); "
+                "errors against the scene truth by `engine.evaluate`.\n"]
+        body += sections or ["(no clip run)\n"]
+        if stage_sections:
+            body += ["## Stage benchmarks\n"] + stage_sections
+        text = "\n".join(body)
+        if args.dry_run:
+            if final:
+                print(text)
+        else:
+            write_benchmarks(text)
+            if final:
+                print(f"\nwrote {BENCHMARKS}")
+
     if not args.no_clips:
         for name, bvh, options in clips(args.clips.split(",") if args.clips else None, args.max_frames):
             print(f"\n=== {name} ({bvh.name}) ===", flush=True)
@@ -245,12 +270,13 @@ def main(argv=None) -> int:
             except Exception as exc:  # keep going: one broken clip must not hide the others
                 traceback.print_exc()
                 sections.append(f"### {name}\n\nfailed: `{type(exc).__name__}: {str(exc)[:300]}`\n")
+                publish(False)
                 continue
             scenes[name] = Path(fig["scene"])
             table = clip_table(name, fig)
             print(table, flush=True)
             sections.append(table)
-    stage_sections = []
+            publish(False)
     if not args.no_stages:
         for module_name in stage_modules():
             print(f"\n=== bench/{module_name}.py ===", flush=True)
@@ -263,22 +289,8 @@ def main(argv=None) -> int:
             table = stage_table(module_name, figs)
             print(table, flush=True)
             stage_sections.append(table)
-    body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
-            f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
-            f"Python {info['python']}. Total {time.monotonic() - t_all:.0f} s. Command: "
-            f"`python -m bench.run {' '.join(argv if argv is not None else sys.argv[1:])}` (scenes at {args.size}"
-            f"{f', cut to {args.max_frames} frames' if args.max_frames else ''}).\n",
-            "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, table limb lengths); "
-            "errors against the scene truth by `engine.evaluate`.\n"]
-    body += sections or ["(no clip run)\n"]
-    if stage_sections:
-        body += ["## Stage benchmarks\n"] + stage_sections
-    text = "\n".join(body)
-    if args.dry_run:
-        print(text)
-    else:
-        write_benchmarks(text)
-        print(f"\nwrote {BENCHMARKS}")
+            publish(False)
+    publish(True)
     return 0
 
 

@@ -24,12 +24,14 @@ import numpy as np
 from . import EngineError
 from .interpolate import interpolate, link_quaternions
 from .lift import check_lengths, lift, sequence_scale
+from .limb_lengths import estimate_from_2d
 from .progress import report, scaled
 from .refine import DEFAULT_FPS, noise_level, person_height, refine
 from .results import STATUS_NAMES, validate
-from .skeleton import J, JOINT_NAMES, ROOT
+from .skeleton import J, JOINT_NAMES, ROOT, default_limb_lengths
 
 SOLVERS = ("lsq", "paper", "none")
+LENGTHS = ("annotation", "table", "footage")
 CLICK_NOISE = 0.02
 """Assumed click noise on keyframes (standard deviation per coordinate) as a fraction of the
 figure's image height, which :func:`engine.lift.lift` discounts when bounding the scale.
@@ -87,6 +89,21 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_fr
     return frames, joints_3d, s
 
 
+def _lengths(choice, annotations, x2, conf, fps):
+    """(L,) limb lengths and the source used (see :func:`reconstruct`'s ``lengths``)."""
+    if choice is None:
+        choice = "annotation" if getattr(annotations, "limb_lengths", None) is not None else "footage"
+    if isinstance(choice, str):
+        if choice == "annotation":
+            return check_lengths(annotations.lengths()), choice
+        if choice == "table":
+            return default_limb_lengths(), choice
+        if choice == "footage":
+            return check_lengths(estimate_from_2d(x2, conf, fps)[0]), choice
+        raise EngineError(f"unknown lengths {choice!r}; choose one of {LENGTHS} or give (L,) lengths")
+    return check_lengths(choice), "given"
+
+
 def _centre(annotations, x2, conf):
     size = getattr(annotations, "image_size", None)
     if size is not None:
@@ -98,7 +115,7 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                click_noise=CLICK_NOISE, scale_from="keyframes", progress=None) -> dict:
+                click_noise=CLICK_NOISE, scale_from="keyframes", lengths=None, progress=None) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -128,6 +145,13 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         scene, lsq: 120 -> 102-115 mm, PA unchanged) but is much worse on the transfer
         stage's 2D of the 120-frame small scene (PA 97 -> 128 mm): the transfer's errors are
         not the white noise the discount assumes.
+    lengths : {"annotation", "table", "footage"} or array_like of shape (L,), optional
+        Relative limb lengths: the annotation's (the table where it gives none; the behaviour
+        before this option), the anthropometric table, or estimated from ``joints_2d`` itself
+        (:func:`engine.limb_lengths.estimate_from_2d`, blended with the table where evidence is
+        thin).  Default: "annotation" if the annotation gives lengths, else "footage".
+        Measured (bench/reconstruct.py, 300-frame scene, truth 2D + 2 px, lsq): PA-MPJPE
+        table 76 -> footage 55 mm (truth lengths 40 mm).
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
 
@@ -151,7 +175,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         raise EngineError(f"unknown solver {solver!r}; choose one of {SOLVERS}")
     x2, conf = _check_inputs(joints_2d, confidence)
     n = x2.shape[0]
-    lengths = check_lengths(annotations.lengths())
+    lengths, _ = _lengths(lengths, annotations, x2, conf, fps)
     centre = _centre(annotations, x2, conf)
     xc = x2 - centre
 

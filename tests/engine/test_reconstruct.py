@@ -88,7 +88,7 @@ def test_result_is_complete_valid_and_consistent(solver):
     np.testing.assert_allclose(rot.apply(REST_DIRECTION).reshape(60, L, 3), link_directions(res["joints_3d"]),
                                atol=1e-9)
     np.testing.assert_allclose(res["root"], res["joints_3d"][:, 8])
-    np.testing.assert_allclose(bone_lengths(res["joints_3d"]), np.broadcast_to(default_limb_lengths(), (60, L)),
+    np.testing.assert_allclose(bone_lengths(res["joints_3d"]), np.broadcast_to(res["limb_lengths"], (60, L)),
                                rtol=1e-9)
     names = [STATUS_NAMES[s] for s in res["status"]]
     assert names[0] == "control_point"
