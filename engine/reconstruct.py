@@ -150,8 +150,9 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         before this option), the anthropometric table, or estimated from ``joints_2d`` itself
         (:func:`engine.limb_lengths.estimate_from_2d`, blended with the table where evidence is
         thin).  Default: "annotation" if the annotation gives lengths, else "footage".
-        Measured (bench/reconstruct.py, 300-frame scene, truth 2D + 2 px, lsq): PA-MPJPE
-        table 76 -> footage 55 mm (truth lengths 40 mm).
+        Measured (bench/reconstruct.py): 300-frame scene, truth 2D + 2 px, PA-MPJPE lsq table
+        76.4 -> footage 68.5 mm (paper 80.5 -> 67.8; truth lengths 66.0 / 60.3); but on the
+        transfer stage's 2D of the 120-frame small scene footage is worse (lsq 86.0 -> 91.6 mm).
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
 

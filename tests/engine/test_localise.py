@@ -237,26 +237,45 @@ def test_cache_reused_only_for_the_same_input(walk, tmp_path):
     assert calls  # another set-up: computed afresh
 
 
-@pytest.mark.slow
-def test_small_scene_within_5_percent_in_95_percent_of_frames(request):
-    pytest.importorskip("bpy")
-    try:
-        scene = request.getfixturevalue("small_scene")
-    except pytest.FixtureLookupError:
-        pytest.skip("no small_scene fixture (scenes/ not built here)")
-    folder = Path(getattr(scene, "path", scene))
+def _scene_accuracy(folder: Path, setup_frame: int):
+    """Shares of frames with the head and each foot within 5% of the person's height."""
     truth = dict(np.load(folder / "truth.npz"))
     try:
         from keypose.engine.annotate_sim import setup_marks
-        setup = setup_marks(truth, 0)
+        setup = setup_marks(truth, setup_frame)
     except ImportError:
-        setup = {"frame": 0, "head": tuple(truth["joints_2d"][0, 0]),
-                 "l_foot": tuple(truth["feet_2d"][0, 0]), "r_foot": tuple(truth["feet_2d"][0, 1])}
+        f = setup_frame
+        setup = {"frame": f, "head": tuple(truth["joints_2d"][f, 0]),
+                 "l_foot": tuple(truth["feet_2d"][f, 0]), "r_foot": tuple(truth["feet_2d"][f, 1])}
     src = open_frames(folder / "main", fps=float(truth["fps"]))
     loc = L.localise(src, setup)
     n = len(src)
+    _check_shapes(loc, n)
     H = truth["height_px"][:n]
     head_ok = np.linalg.norm(loc.head - truth["joints_2d"][:n, 0], axis=1) < 0.05 * H
     feet_ok = np.linalg.norm(loc.feet - truth["feet_2d"][:n], axis=2) < 0.05 * H[:, None]
-    assert head_ok.mean() >= 0.95
-    assert feet_ok[:, 0].mean() >= 0.95 and feet_ok[:, 1].mean() >= 0.95
+    return head_ok.mean(), feet_ok[:, 0].mean(), feet_ok[:, 1].mean()
+
+
+def _fixture_or_skip(request, name, *args):
+    pytest.importorskip("bpy")
+    try:
+        value = request.getfixturevalue(name)
+    except pytest.FixtureLookupError:
+        pytest.skip(f"no {name} fixture (scenes/ not built here)")
+    return Path(value(*args) if args else value)
+
+
+@pytest.mark.slow
+def test_small_scene_within_5_percent_in_95_percent_of_frames(request):
+    folder = _fixture_or_skip(request, "small_scene")
+    assert min(_scene_accuracy(folder, 0)) >= 0.95
+
+
+@pytest.mark.slow
+def test_racket_and_noise_scene_with_setup_mid_sequence(request):
+    # A racket in the hand (a round, pale blob like a shoe) and image noise; the set-up
+    # frame in the middle, so the path is found backwards as well as forwards.
+    folder = _fixture_or_skip(request, "scene_factory", "--bvh", "scenes/motion/cmu_002_07.bvh", "--frames",
+                              "0:120", "--size", "320x180", "--camera", "broadcast", "--racket", "--noise", "4")
+    assert min(_scene_accuracy(folder, 60)) >= 0.95

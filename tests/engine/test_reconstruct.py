@@ -97,8 +97,9 @@ def test_result_is_complete_valid_and_consistent(solver):
 
 def test_exact_data_is_reconstructed_and_refinement_helps():
     truth, x2, ks, ann = scene(n=60, step=10)
-    none = reconstruct(x2, np.ones((60, J)), ks, ann, solver="none", fps=FPS, click_noise=0.0)
-    lsq = reconstruct(x2, np.ones((60, J)), ks, ann, solver="lsq", fps=FPS, click_noise=0.0)
+    # The motion is built with the table's lengths (lengths= the skeleton known, as in the oracle).
+    none = reconstruct(x2, np.ones((60, J)), ks, ann, solver="none", fps=FPS, click_noise=0.0, lengths="table")
+    lsq = reconstruct(x2, np.ones((60, J)), ks, ann, solver="lsq", fps=FPS, click_noise=0.0, lengths="table")
     err = lambda res: np.linalg.norm(rel(res["joints_3d"]) - rel(truth), axis=-1).mean()
     # Key poses are exact up to Taylor's scale ambiguity; in between only interpolation errs.
     keys = ks["upper"].frames
@@ -204,7 +205,8 @@ def test_small_scene_truth_2d(small_scene):
 
 def test_sequence_scale_option():
     truth, x2, ks, ann = scene(n=60, step=6)
-    res = reconstruct(x2, np.ones((60, J)), ks, ann, fps=FPS, scale_from="sequence", click_noise=0.0)
+    res = reconstruct(x2, np.ones((60, J)), ks, ann, fps=FPS, scale_from="sequence", click_noise=0.0,
+                      lengths="table")
     validate(res)
     err = np.linalg.norm(rel(res["joints_3d"]) - rel(truth), axis=-1).mean()
     assert err < 0.05                                # metres, exact orthographic data
