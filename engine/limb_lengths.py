@@ -13,7 +13,8 @@ Steps (:func:`estimate_from_2d`):
    (:func:`engine.refine.detect_jumps`), averaged over
    :data:`SMOOTH_S` (noise down by ``sqrt(m)``; near the image plane the length barely changes
    over that time), and de-biased for the noise's mean inflation ``E|d + e|^2 = d^2 + 4 sigma^2 / m``
-   (``sigma`` per coordinate, from the joints' own jitter, :func:`engine.refine.noise_level`).
+   (``sigma`` per coordinate: the joints' own jitter, :func:`engine.refine.noise_level`, but at
+   least :data:`JOINT_CENTRE` of the figure's height, since jitter misses lasting errors).
 2. Scale ``s_t``: Taylor's noise-discounted bound ``max_k (d_k - 2 sqrt(2) sigma) / l_k`` with the
    current lengths, median over :data:`WINDOW_S` (the camera's scale is nearly constant over a
    second), :func:`engine.lift.sequence_scale`.  Any common bias of ``s`` cancels in relative
@@ -22,13 +23,15 @@ Steps (:func:`estimate_from_2d`):
    widening of the distribution (:func:`_deconvolved_quantile`).  Steps 2-3 are repeated
    :data:`ITERATIONS` times from the table: a link the table makes too short defines the bound
    in a minority of frames, which the median in step 2 removes, and its estimate grows.
-   Left and right frames are pooled into one sample (one limb, seen twice); the set is rescaled
+4. Left and right frames are pooled into one sample (one limb, seen twice); the set is rescaled
    so that its median ratio to the table is 1 (lengths stay in the table's metres).
 5. Blend with the table per link, in log length, by inverse variance:
    ``w = v_table / (v_table + v_footage)``, ``v_table = TABLE_CV**2`` (people and rigs differ
-   from the table), ``v_footage = (noise_rel**2) / n_eff + FOOTAGE_CV**2`` with ``noise_rel`` the
-   smoothed length's noise as a share of the link's projected length and ``n_eff`` the link's
-   independent observations (present frames / :data:`DECORRELATION_S`).  A link with no present
+   from the table), ``v_footage = noise_rel**2 / n_eff + shortfall**2 + FOOTAGE_CV**2`` with
+   ``noise_rel`` the smoothed length's noise as a share of the link's projected length,
+   ``n_eff`` the link's independent observations (present frames / :data:`DECORRELATION_S`)
+   and ``shortfall = 1 / ((n_eff + 1)(n_eff + 2))`` the foreshortening expected of the best of
+   ``n_eff`` orientations (thin evidence: a few frames give w near 0).  A link with no present
    frame, or whose estimate is outside :data:`PLAUSIBLE` times the table (it was never near the
    image plane, or its 2D is wrong), takes the table (``w = 0``).
 
@@ -55,7 +58,9 @@ is sin(a): cos >= 0.98 holds 20% of the time, so the 90th percentile sits in the
 pile (<= 2% short, and the noise spreading the pile moves its middle little), and up to 10% of
 frames may carry gross 2D errors without reaching it."""
 ITERATIONS = 3
-"""Scale <-> lengths alternations; the estimates change by < 0.1% after the second."""
+"""Scale <-> lengths alternations.  The first moves links the table makes too short; further
+ones change little (3 vs 6 alternations: 0.05% on truth 2D + 2 px, 0.5% on transferred 2D of
+the 300- and 120-frame scenes), far below the estimate's own uncertainty (FOOTAGE_CV)."""
 DECORRELATION_S = 0.5
 """Time after which a limb's orientation is a new sample (half a gait or swing cycle)."""
 TABLE_CV = 0.10
@@ -212,8 +217,13 @@ def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None)
     s_med = float(np.median(s))
     noise_rel = np.sqrt(2.0 / m) * sigma / np.maximum(s_med * np.nan_to_num(footage, nan=1.0), 1e-12)
     n_eff = frames / max(1.0, DECORRELATION_S * fps)
+    # Foreshortening left over when few orientations were seen: of n independent directions
+    # spread over the sphere (sin(elevation) uniform) the one nearest the image plane is
+    # short by about E[min u^2] / 2 = 1 / ((n + 1)(n + 2)) in log length.
+    shortfall = 1.0 / ((n_eff + 1.0) * (n_eff + 2.0))
     with np.errstate(divide="ignore"):
-        v_foot = np.where(n_eff > 0, noise_rel ** 2 / np.maximum(n_eff, 1e-12), np.inf) + FOOTAGE_CV ** 2
+        v_foot = np.where(n_eff > 0, noise_rel ** 2 / np.maximum(n_eff, 1e-12), np.inf) \
+            + shortfall ** 2 + FOOTAGE_CV ** 2
     weight = TABLE_CV ** 2 / (TABLE_CV ** 2 + v_foot)
     weight = np.where(seen & has & ~implausible, weight, 0.0)
     log_l = weight * np.log(np.where(weight > 0, footage, 1.0)) + (1.0 - weight) * np.log(table)

@@ -28,7 +28,7 @@ from .limb_lengths import estimate_from_2d
 from .progress import report, scaled
 from .refine import DEFAULT_FPS, noise_level, person_height, refine
 from .results import STATUS_NAMES, validate
-from .skeleton import J, JOINT_NAMES, ROOT, default_limb_lengths
+from .skeleton import J, JOINT_NAMES, LINKS, ROOT, default_limb_lengths
 
 SOLVERS = ("lsq", "paper", "none")
 LENGTHS = ("annotation", "table", "footage")
@@ -99,6 +99,11 @@ def _lengths(choice, annotations, x2, conf, fps):
         if choice == "table":
             return default_limb_lengths(), choice
         if choice == "footage":
+            both = (conf[:, LINKS[:, 0]] > 0) & (conf[:, LINKS[:, 1]] > 0)
+            if not both.any():
+                # No link seen on any frame (e.g. no 2D at all): nothing to measure, and the
+                # method still copes from the keyframes, so the annotation's/table's lengths.
+                return check_lengths(annotations.lengths()), "annotation"
             return check_lengths(estimate_from_2d(x2, conf, fps)[0]), choice
         raise EngineError(f"unknown lengths {choice!r}; choose one of {LENGTHS} or give (L,) lengths")
     return check_lengths(choice), "given"

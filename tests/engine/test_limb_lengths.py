@@ -157,3 +157,16 @@ def test_reconstruct_lengths_option():
     np.testing.assert_allclose(given["limb_lengths"], truth * 2.0)
     with pytest.raises(EngineError, match="lengths"):
         reconstruct(x2, conf, keys, ann, solver="none", fps=FPS, lengths="guess")
+
+
+def test_a_short_clip_is_thin_evidence_and_the_blend_beats_either_source():
+    """A third of a second shows each limb in about one orientation: weights stay low, and the
+    blend is closer to the truth than the table or the raw footage estimate alone."""
+    rng = np.random.default_rng(5)  # seed: any
+    truth = person()
+    x2 = film(truth, smooth_directions(900, rng), 2.0, rng)
+    short, info = estimate_from_2d(x2[:10], np.ones((10, J)), FPS)
+    _, info_full = estimate_from_2d(x2, np.ones((900, J)), FPS)
+    assert (info["weight"] < 0.35).all() and (info_full["weight"] > 0.5).all()
+    err = lambda lengths: np.abs(relative_error(lengths, truth)).mean()
+    assert err(short) < min(err(default_limb_lengths()), err(info["footage"]))
