@@ -176,7 +176,15 @@ def clip_table(name: str, fig: dict) -> str:
 
 # ------------------------------------------------------------------------------ stage benches
 def stage_modules() -> list:
-    return sorted(p.stem for p in (ROOT / "bench").glob("*.py") if p.stem not in ("run", "__init__"))
+    """bench/<stage>.py files that are benchmarks (define run() or main()), not helpers."""
+    found = []
+    for p in sorted((ROOT / "bench").glob("*.py")):
+        if p.stem in ("run", "__init__"):
+            continue
+        text = p.read_text()
+        if re.search(r"^def (run|main)\(", text, re.M):
+            found.append(p.stem)
+    return found
 
 
 def run_stage(module_name: str, scenes: dict, log=print) -> dict:
@@ -245,7 +253,7 @@ def main(argv=None) -> int:
         state = "" if final else " **Partial: still running.**"
         body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
                 f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
-                f"Python {info['python']}. {time.monotonic() - t_all:.0f} s so far.{state} Command: "
+                f"Python {info['python']}. {time.monotonic() - t_all:.0f} s{' in all' if final else ' so far'}.{state} Command: "
                 f"`python -m bench.run {' '.join(argv if argv is not None else sys.argv[1:])}` (scenes at {args.size}"
                 f"{f', cut to {args.max_frames} frames' if args.max_frames else ''}).\n",
                 "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, table limb lengths); "

@@ -254,9 +254,11 @@ def _pa(e2e):
 def test_batch_headline_figures(e2e):
     """The figures the batch reports are the truth's, and within the bands `make bench` measured.
 
-    bench/run.py on 120-frame clips at 320x180 (BENCHMARKS.md, 2026-12-12): PA-MPJPE 94-101 mm,
-    reference-view error 0.06-0.08 of the height, 7-17% of frames annotated; this scene
-    measured 110-123 mm and 0.076-0.108 while the stages changed this afternoon.
+    `make bench` (BENCHMARKS.md, 2026-12-12; whole clips at 640x360 and the 1800-frame
+    sequence): PA-MPJPE 76-102 mm, reference-view error 0.063-0.088 of the height, PCK@10%
+    0.97-1.0, 3.3-11% of frames annotated; 120-frame clips at 320x180: 94-103 mm, 0.057-0.079.
+    This scene (120 frames, 320x180) measured 110-123 mm and 0.076-0.108 as the stages
+    changed; the bounds leave that margin and still catch a broken stage.
     """
     refined, interpolated, reported = _pa(e2e)
     assert reported["pa_mpjpe_mm"] == pytest.approx(refined, rel=1e-6)
@@ -266,9 +268,10 @@ def test_batch_headline_figures(e2e):
     assert reported["pck_10"] > 0.9
 
 
-@pytest.mark.xfail(strict=True, reason="issue 4: refinement does not yet beat the key-pose interpolation "
-                                       "(bench/run.py 14:05 UTC: 98.6 vs 91.1, 98.9 vs 91.8, 101.3 vs 100.4 mm; "
-                                       "small scene 110 vs 115 mm); strict: remove this mark once it does")
+@pytest.mark.xfail(strict=True, reason="issue 4: refinement gains only 4-9% over the key-pose interpolation "
+                                       "(make bench 14:45 UTC, 640x360: 76.3 vs 79.7, 91.8 vs 97.4, 79.7 vs 87.4, "
+                                       "101.8 vs 109.8, 96.4 vs 100.5 mm on 1800 frames); strict: remove this "
+                                       "mark once it is well under")
 def test_refinement_beats_the_keyframe_interpolation(e2e):
     """Refinement is shown to help: PA-MPJPE well under that of the smooth key-pose
     interpolation alone (`initial_joints_3d`, the result's own)."""
