@@ -173,7 +173,7 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
         keyed = dict(result, joints_3d=place_at_truth(result, truth))
     elif s.main_camera is not None and ref_camera.get("main") is not None and "scale" in result:
         keyed = dict(result, joints_3d=place_in_camera(result, ref_camera["main"][0]))
-    operators.key_result(context, keyed, mode="DENSE", report=_report)
+    operators.key_result(context, keyed, mode="DENSE", place=False, report=_report)
     t["keying"] = time.monotonic() - t0
 
     if s.ref_camera is not None:

@@ -505,28 +505,56 @@ class KEYPOSE_OT_import_annotations(bpy.types.Operator, ImportHelper):
 
 
 # ------------------------------------------------------------------------ reconstruct
-def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, report=print):
+def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place: bool = True, report=print):
     """Build (or rebuild) "Keypose Skeleton" for a result and key it; returns the armature.
 
     The function the batch/demo scripts call.  ``matrix`` (4, 4) is the fixed transform
     camera frame -> world.  By default, when the scene names a main camera, the armature
     is parented to it (so it follows a moving camera) with the OpenCV -> Blender camera
     axes as its transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.
+    With ``place`` (and a main camera and the result's ``scale``), the motion is first moved
+    to the weak-perspective depth that camera implies; callers that place it themselves
+    (the batch, aligned to a truth) pass ``place=False``.
     """
     from . import posemath
     s = getattr(context.scene, "keypose", None)
     parent = None
     if matrix is None and s is not None and s.main_camera is not None:
         parent, matrix = s.main_camera, _cv_axes()
+    clip = s.clip if s is not None else None
+    start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
+    if place and parent is not None and "scale" in result:
+        # The result's depth is only relative: stand it where the main camera sees the person,
+        # so a reference camera looking at the person sees the armature too (Verify).
+        result = dict(result, joints_3d=_placed_in_camera(context, parent, result, start))
     lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
     if worst > 1e-6:
         report({'INFO'}, f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
                          "bones are stretched per frame to follow them")
     obj = armature.build_armature(context, lengths, matrix=matrix, parent=parent)
-    clip = s.clip if s is not None else None
-    start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
     armature.key_armature(context, obj, result, frame_start=start, mode=mode, report=report)
     return obj
+
+
+def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
+    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame."""
+    from . import posemath
+    from .pipeline import place_in_camera
+    n = len(result["joints_3d"])
+    cam = camera.data
+    frames = start + np.arange(n)
+    lens = np.full(n, cam.lens)
+    anim = cam.animation_data
+    curve = None
+    if anim is not None and anim.action is not None:
+        from . import anim_compat
+        curve = anim_compat.fcurves_for(anim.action, cam).find("lens", 0)
+    if curve is not None:
+        lens = np.array([curve.evaluate(float(f)) for f in frames])
+    render = context.scene.render
+    K = posemath.intrinsics_from_blender(lens, cam.sensor_width, cam.shift_x, cam.shift_y,
+                                         render.resolution_x, render.resolution_y)
+    return place_in_camera(result, K)
 
 
 def _cv_axes() -> np.ndarray:

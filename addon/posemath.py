@@ -211,3 +211,32 @@ def blender_camera_from_krt(K: np.ndarray, R: np.ndarray, t: np.ndarray, width: 
         "pixel_aspect_y": fx / fy,
     }
 
+
+
+def intrinsics_from_blender(lens: np.ndarray, sensor_width: float, shift_x: float, shift_y: float,
+                            width: int, height: int) -> np.ndarray:
+    """OpenCV intrinsics of a Blender camera with a horizontal sensor fit.
+
+    The inverse of :func:`blender_camera_from_krt` (square pixels, the same pixel convention).
+
+    Parameters
+    ----------
+    lens : ndarray of shape (N,)
+        Focal length in mm per frame (a zooming camera keys it).
+    sensor_width : float
+        mm.
+    shift_x, shift_y : float
+        Blender's lens shift, fractions of the width.
+    width, height : int
+
+    Returns
+    -------
+    ndarray of shape (N, 3, 3)
+    """
+    lens = np.atleast_1d(np.asarray(lens, float))
+    K = np.zeros((lens.size, 3, 3))
+    K[:, 0, 0] = K[:, 1, 1] = lens * width / sensor_width
+    K[:, 0, 2] = width / 2.0 - shift_x * width
+    K[:, 1, 2] = height / 2.0 + shift_y * width
+    K[:, 2, 2] = 1.0
+    return K

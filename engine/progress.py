@@ -40,19 +40,23 @@ class ConsoleProgress:
         self.interval = interval
         self._label = None
         self._t0 = 0.0
+        self._done0 = 0
         self._last = 0.0
 
     def __call__(self, done: int, total: int, label: str) -> None:
         now = time.monotonic()
         if label != self._label:
-            self._label, self._t0, self._last = label, now, 0.0
+            # A bar may start part-way (a resumed or scaled stage): rate counts from here.
+            self._label, self._t0, self._done0, self._last = label, now, done, 0.0
         if now - self._last < self.interval and done < total:
             return
         self._last = now
-        elapsed = max(now - self._t0, 1e-9)
-        rate = done / elapsed
+        elapsed = now - self._t0
+        # Too early for a rate: a first call would divide by almost nothing.
+        rate = (done - self._done0) / elapsed if elapsed > 0.05 and done > self._done0 else float("nan")
         left = (total - done) / rate if rate > 0 else float("nan")
+        rate_text = f"{rate:8.1f}/s" if rate == rate else "       ?/s"
         eta = f"{left:6.1f}s left" if left == left else "   ?   left"
         end = "\n" if done >= total else "\r"
-        self.stream.write(f"{label:<28s} {done:>6d}/{total:<6d} {rate:8.1f}/s {eta}{end}")
+        self.stream.write(f"{label:<28s} {done:>6d}/{total:<6d} {rate_text} {eta}{end}")
         self.stream.flush()

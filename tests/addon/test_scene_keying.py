@@ -62,3 +62,27 @@ def test_camera_from_parameters_projects_like_the_truth(clip, truth, suffix):
             px = (co.x * w, (1 - co.y) * h)   # the corner convention of addon/tracks.py
             want = truth["joints_2d" + suffix][row, j]
             assert px == pytest.approx(tuple(want), abs=1e-3)
+
+
+def test_a_weak_perspective_result_is_stood_where_the_main_camera_sees_the_person(clip, truth, scene_dir):
+    """A result with only relative depth (pixel = scale * (x, y) + principal_point) is placed at
+    depth f / scale in front of the zooming main camera: built from the truth that way, it
+    lands on the truth's world joints, so a reference camera sees it."""
+    from keypose.engine.skeleton import ROOT
+    assert bpy.ops.keypose.camera_from_truth(filepath=str(scene_dir / "truth.npz"), which='MAIN') == {'FINISHED'}
+    cam_joints = truth["joints_cam"].astype(float)
+    depth = cam_joints[:, ROOT, 2]
+    K = truth["K"]
+    relative = cam_joints.copy()
+    relative[:, :, 2] -= depth[:, None]
+    result = dict(truth_result(truth), joints_3d=relative, scale=0.5 * (K[:, 0, 0] + K[:, 1, 1]) / depth,
+                  principal_point=K[0, :2, 2])
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = int(truth["width"]), int(truth["height"])
+    obj = operators.key_result(bpy.context, result)
+    height = np.ptp(truth["joints_world"][0, :, 2])
+    n = len(truth["joints_world"])
+    for row in (0, n // 2, n - 1):
+        bpy.context.scene.frame_set(clip.frame_start + row)
+        got = armature.joint_world_positions(obj)
+        assert np.abs(got - truth["joints_world"][row]).max() < 1e-3 * height, row
