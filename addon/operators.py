@@ -675,46 +675,40 @@ class KEYPOSE_OT_render_verification(jobs.JobOperator, bpy.types.Operator):
 
 
 # ----------------------------------------------------------------------------- export
-class KEYPOSE_OT_export_bvh(bpy.types.Operator, ExportHelper):
+class _ExportArmature(ExportHelper):
+    """Shared body of the BVH and FBX exports: validate, call the bundled exporter, report."""
+    export_name = ""   # the function in addon/exports.py
+
+    @classmethod
+    def poll(cls, context):
+        return _need_armature(cls)
+
+    def execute(self, context):
+        from . import exports
+        try:
+            getattr(exports, self.export_name)(context, self.filepath)
+        except (EngineError, RuntimeError) as exc:
+            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class KEYPOSE_OT_export_bvh(_ExportArmature, bpy.types.Operator):
     """Export the keyed armature as BVH (Blender's bundled exporter)"""
     bl_idname = "keypose.export_bvh"
     bl_label = "Export BVH"
     filename_ext = ".bvh"
     filter_glob: StringProperty(default="*.bvh", options={'HIDDEN'})
-
-    @classmethod
-    def poll(cls, context):
-        return _need_armature(cls)
-
-    def execute(self, context):
-        from . import exports
-        try:
-            exports.export_bvh(context, self.filepath)
-        except (EngineError, RuntimeError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
-            return {'CANCELLED'}
-        return {'FINISHED'}
+    export_name = "export_bvh"
 
 
-class KEYPOSE_OT_export_fbx(bpy.types.Operator, ExportHelper):
+class KEYPOSE_OT_export_fbx(_ExportArmature, bpy.types.Operator):
     """Export the keyed armature and body as FBX (Blender's bundled exporter)"""
     bl_idname = "keypose.export_fbx"
     bl_label = "Export FBX"
     filename_ext = ".fbx"
     filter_glob: StringProperty(default="*.fbx", options={'HIDDEN'})
-
-    @classmethod
-    def poll(cls, context):
-        return _need_armature(cls)
-
-    def execute(self, context):
-        from . import exports
-        try:
-            exports.export_fbx(context, self.filepath)
-        except (EngineError, RuntimeError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
-            return {'CANCELLED'}
-        return {'FINISHED'}
+    export_name = "export_fbx"
 
 
 class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):

@@ -43,7 +43,8 @@ def test_operators_follow_the_naming_and_have_descriptions():
         assert cls.__name__.startswith("KEYPOSE_OT_")
         assert cls.bl_idname == "keypose." + cls.__name__[len("KEYPOSE_OT_"):]
         assert (cls.__doc__ or "").strip(), cls.__name__
-        assert "poll" in cls.__dict__, cls.__name__          # each says when it can run
+        # each says when it can run (its own poll, or one shared with its sibling operators)
+        assert any("poll" in base.__dict__ for base in cls.__mro__ if base.__module__ == cls.__module__), cls.__name__
         changes_data = cls.__name__ not in ("KEYPOSE_OT_learn_subject", "KEYPOSE_OT_render_verification",
                                             "KEYPOSE_OT_export_annotations", "KEYPOSE_OT_export_bvh",
                                             "KEYPOSE_OT_export_fbx", "KEYPOSE_OT_export_result")
