@@ -206,8 +206,9 @@ def blender_camera_from_krt(K: np.ndarray, R: np.ndarray, t: np.ndarray, width: 
         "lens": fx * sensor_width / width,
         "sensor_width": sensor_width,
         "sensor_fit": "HORIZONTAL",
-        "shift_x": -(cx - width / 2.0) / width,
-        "shift_y": (cy - height / 2.0) / width,
+        # Blender's optical axis hits the image centre, pixel ((W - 1) / 2, (H - 1) / 2).
+        "shift_x": -(cx - (width - 1) / 2.0) / width,
+        "shift_y": (cy - (height - 1) / 2.0) / width,
         "pixel_aspect_y": fx / fy,
     }
 
@@ -236,7 +237,7 @@ def intrinsics_from_blender(lens: np.ndarray, sensor_width: float, shift_x: floa
     lens = np.atleast_1d(np.asarray(lens, float))
     K = np.zeros((lens.size, 3, 3))
     K[:, 0, 0] = K[:, 1, 1] = lens * width / sensor_width
-    K[:, 0, 2] = width / 2.0 - shift_x * width
-    K[:, 1, 2] = height / 2.0 + shift_y * width
+    K[:, 0, 2] = (width - 1) / 2.0 - shift_x * width
+    K[:, 1, 2] = (height - 1) / 2.0 + shift_y * width
     K[:, 2, 2] = 1.0
     return K

@@ -8,10 +8,10 @@ lengths kept in the scene settings, into :class:`engine.annotations.Annotations`
 * engine frame ``i`` (0-based row of the video) = clip frame ``i + 1 - frame_offset -
   first``, where ``first`` is the number of the clip's first image relative to the folder's
   lowest-numbered image (0 for a movie file); scene frame = clip frame + ``frame_start`` - 1.
-* engine pixel ``(x, y)`` from the image's top-left corner (the scenes' truth projects
-  with ``cx = W / 2``, so the corner is 0 and the centre W / 2) =
-  ``(co.x * W, (1 - co.y) * H)`` for a marker's normalised ``co`` (Blender's origin is the
-  bottom-left corner).
+* engine pixel ``(x, y)``: pixel centres at integer coordinates, (0, 0) the centre of the
+  top-left pixel, as image arrays index them (and the scenes' truth, ``cx = (W - 1) / 2``)
+  = ``(co.x * W - 0.5, (1 - co.y) * H - 0.5)`` for a marker's normalised ``co``, whose
+  origin is the image's bottom-left corner.
 """
 from __future__ import annotations
 
@@ -101,12 +101,12 @@ def engine_to_scene_frame(clip, frame: int) -> int:
 
 def to_pixels(co, size) -> tuple:
     w, h = size
-    return (co[0] * w, (1.0 - co[1]) * h)
+    return (co[0] * w - 0.5, (1.0 - co[1]) * h - 0.5)
 
 
 def to_co(xy, size) -> tuple:
     w, h = size
-    return (xy[0] / w, 1.0 - xy[1] / h)
+    return ((xy[0] + 0.5) / w, 1.0 - (xy[1] + 0.5) / h)
 
 
 def _tracks(clip):

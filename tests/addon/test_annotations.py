@@ -27,9 +27,11 @@ def assert_same(a, b, atol=1e-3):
 def test_pixel_and_frame_conventions(clip, truth):
     w, h = int(truth["width"]), int(truth["height"])
     assert tuple(clip.size) == (w, h)
-    # pixels count from the image's top-left corner; Blender's co from the bottom-left corner
-    assert tracks.to_co((0.0, 0.0), (w, h)) == pytest.approx((0.0, 1.0))
-    assert tracks.to_co((w / 2, h / 2), (w, h)) == pytest.approx((0.5, 0.5))
+    # engine pixels: (0, 0) is the centre of the top-left pixel, as image arrays index them;
+    # Blender's co runs from the image's bottom-left corner (0, 0) to its top-right one (1, 1)
+    assert tracks.to_co((0.0, 0.0), (w, h)) == pytest.approx((0.5 / w, 1.0 - 0.5 / h))
+    assert tracks.to_co(((w - 1) / 2, (h - 1) / 2), (w, h)) == pytest.approx((0.5, 0.5))
+    assert tracks.to_co((-0.5, -0.5), (w, h)) == pytest.approx((0.0, 1.0))
     assert tracks.to_pixels(tracks.to_co((12.25, 80.5), (w, h)), (w, h)) == pytest.approx((12.25, 80.5))
     # engine row 0 is clip frame 1, which Blender reads from the first image
     assert tracks.to_clip_frame(clip, 0) == 1

@@ -4,7 +4,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from keypose.addon import armature, operators, verify  # noqa: E402
+from keypose.addon import armature, operators, tracks, verify  # noqa: E402
 
 
 def truth_result(truth):
@@ -59,7 +59,7 @@ def test_camera_from_parameters_projects_like_the_truth(clip, truth, suffix):
         scene.frame_set(clip.frame_start + row)
         for j in (0, 8, 11):
             co = world_to_camera_view(scene, cam, Vector(truth["joints_world"][row, j].tolist()))
-            px = (co.x * w, (1 - co.y) * h)   # the corner convention of addon/tracks.py
+            px = tracks.to_pixels((co.x, co.y), (w, h))   # as a marker there reads
             want = truth["joints_2d" + suffix][row, j]
             assert px == pytest.approx(tuple(want), abs=1e-3)
 
