@@ -256,8 +256,10 @@ def main(argv=None) -> int:
                 f"Python {info['python']}. {time.monotonic() - t_all:.0f} s{' in all' if final else ' so far'}.{state} Command: "
                 f"`python -m bench.run {' '.join(argv if argv is not None else sys.argv[1:])}` (scenes at {args.size}"
                 f"{f', cut to {args.max_frames} frames' if args.max_frames else ''}).\n",
-                "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, table limb lengths); "
-                "errors against the scene truth by `engine.evaluate`.\n"]
+                "Simulated annotator (truth 2D + 2 px noise at 640x360, truth depth flags, no limb lengths, so "
+                "the 3D stage estimates them from the footage); errors against the scene truth by "
+                "`engine.evaluate`. `time: analyse` is 0 where the analysis came from its cache; the "
+                "uncached time is `analyse_s` under bench/keyframes.py.\n"]
         body += sections or ["(no clip run)\n"]
         if stage_sections:
             body += ["## Stage benchmarks\n"] + stage_sections
