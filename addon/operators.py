@@ -437,7 +437,7 @@ class KEYPOSE_OT_preview_lift(bpy.types.Operator):
 
 
 class KEYPOSE_OT_reset_lengths(bpy.types.Operator):
-    """Set the limb lengths back to the anthropometric table (Winter 2009)"""
+    """Set the limb lengths back to the anthropometric table (de Leva 1996, Winter 2009, Harrington 2007)"""
     bl_idname = "keypose.reset_lengths"
     bl_label = "Reset Lengths"
     bl_options = {'REGISTER', 'UNDO'}
