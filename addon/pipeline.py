@@ -220,13 +220,11 @@ def open_video(settings: Settings):
 
 def load_truth(path: Path, source) -> dict:
     """The scene truth, rows cut to the source's range. Raises BatchError(2)."""
-    if not path.exists():
-        raise BatchError(EXIT_BAD_INPUT, f"{path}: truth file not found")
+    from ..engine.evaluate import load_truth as read_truth
     try:
-        with np.load(path, allow_pickle=False) as data:
-            truth = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise BatchError(EXIT_BAD_INPUT, f"{path}: cannot read truth: {exc}") from None
+        truth = read_truth(path)
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, str(exc)) from None
     for key in ("joints_cam", "joints_2d"):
         if key not in truth:
             raise BatchError(EXIT_BAD_INPUT, f"{path}: not a scene truth (no {key!r})")

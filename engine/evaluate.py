@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from . import EngineError
 from . import metrics as M
-from .fileio import atomic_write_json
+from .fileio import atomic_write_json, load_npz
 from .results import validate as validate_result
 from .skeleton import J, JOINT_NAMES, LINK_NAMES
 
@@ -25,14 +24,7 @@ PCK_FRACTIONS = (0.05, 0.10)
 
 def load_truth(path) -> dict:
     """Read ``truth.npz`` (see ARCHITECTURE.md, "Scene truth"); errors name the file."""
-    path = Path(path)
-    if not path.exists():
-        raise EngineError(f"{path}: truth file not found")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise EngineError(f"{path}: cannot read truth: {exc}") from None
+    return load_npz(path, "truth")
 
 
 def _check_truth(truth: dict, source: str) -> int:

@@ -57,6 +57,25 @@ def atomic_savez(path, **arrays) -> Path:
     return _atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
+def load_npz(path, what: str) -> dict:
+    """All arrays of an ``.npz`` file as a dict; errors name the file and ``what`` it should be.
+
+    Raises
+    ------
+    EngineError
+        ``"<path>: <what> file not found"`` or ``"<path>: cannot read <what>: <reason>"``.
+    """
+    from . import EngineError
+    path = Path(path)
+    if not path.exists():
+        raise EngineError(f"{path}: {what} file not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise EngineError(f"{path}: cannot read {what}: {exc}") from None
+
+
 def backup(path) -> Path | None:
     """Copy an existing file to ``<name>.<timestamp>.bak`` beside it; return the copy's path."""
     path = Path(path)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import EngineError
-from .fileio import atomic_savez
+from .fileio import atomic_savez, load_npz
 from .skeleton import J, JOINT_NAMES
 
 REQUIRED = ("joint_names", "joints_3d", "joints_2d", "annotated_frames")
@@ -79,12 +79,4 @@ def save(path, **arrays) -> Path:
 
 def load(path) -> dict:
     """Read and validate ``result.npz``; returns a dict of arrays."""
-    path = Path(path)
-    if not path.exists():
-        raise EngineError(f"{path}: result file not found")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise EngineError(f"{path}: cannot read result: {exc}") from None
-    return validate(arrays, str(path))
+    return validate(load_npz(path, "result"), str(path))
