@@ -12,12 +12,24 @@ because some depth would be imaginary.  The sign of each ``dZ`` is the annotatio
 
 Noisy clicks.  ``s_min`` is a maximum over links, so click noise on a short link (a hip is a
 few pixels long in a wide shot) inflates it, and every other link is then tilted out of the
-image plane: 2 px of noise on a 150 px person gives depth errors of 10-20 cm.  Given the click
-noise ``noise_px`` (standard deviation per coordinate), a projected length is known only to
-``+- 2 sqrt(2) noise_px`` (two clicks, two standard deviations), so the bound Taylor's
-reasoning actually supports is ``s_min = max_k (|du_k| - 2 sqrt(2) noise_px) / l_k``; links
-whose measured length then exceeds ``s * l_k`` are taken to lie in the image plane
-(``dZ = 0``).  ``noise_px = 0`` (the default) is Taylor's exact rule.
+image plane; and near the image plane ``sqrt(l**2 - |du|**2 / s**2)`` has an infinite slope,
+so a pixel of noise on a nearly flat forearm is centimetres of depth, and a link measured a
+little too long is clipped flat.  2 px of noise on a 150 px person gave key-pose errors of
+75-100 mm PA-MPJPE where exact clicks give 15 mm.  Given the click noise ``noise_px``
+(standard deviation per coordinate, > 0) the lift is the Bayesian version of Taylor's rule
+(:func:`noisy_lift`):
+
+- prior: every link direction uniform on the sphere, so the depth fraction ``u = |dZ| / l`` is
+  uniform on [0, 1] (Archimedes' hat-box theorem) and the projected fraction is
+  ``sqrt(1 - u**2)``;
+- likelihood: a measured projected length is the true one plus two clicks' noise, a Rice
+  distribution of spread ``sqrt(2) noise_px``;
+- ``s`` is the maximum-likelihood scale over all links of the keyframe (Jeffreys prior
+  ``1/s``), and each ``|dZ|`` the posterior mean of ``u l`` at that scale (the least squared
+  depth error), each link given exactly its length along the measured image direction.
+
+As the noise goes to 0 the likelihood is 0 above Taylor's bound and unbounded at it, so this
+returns Taylor's ``s = s_min``.  ``noise_px = 0`` (the default) is Taylor's exact rule.
 
 Coordinates of the result are the camera frame of :mod:`engine.results`: x right, y down,
 z away, in the units of the limb lengths, with ``x, y = pixel / s`` and the pelvis at ``z = 0``.
@@ -122,7 +134,8 @@ def sequence_scale(joints_2d, confidence, lengths, noise_px, window: int) -> np.
     """Taylor's scale bound from every frame of a video, noise-discounted and smoothed.
 
     Over a video nearly every link lies in the image plane at some time, so the per-frame
-    bound ``max_k (|du_k| - 2 sqrt(2) noise_px) / l_k`` (module docstring) is nearly tight on
+    bound ``max_k (|du_k| - 2 sqrt(2) noise_px) / l_k`` (two clicks, two standard deviations
+    of noise discounted from each projected length) is nearly tight on
     most frames (Flamant's remark on Taylor); the camera's scale changes slowly, so its
     running median over ``window`` frames is a steadier estimate than any one keyframe's.
 
@@ -180,8 +193,8 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None,
     frames : array_like of shape (K,), optional
         Video frame of each row, used only to name the frame in error messages.
     noise_px : float or array_like of shape (K,)
-        Click noise (pixels, per coordinate) discounted from projected lengths when bounding
-        ``s`` (module docstring); 0 = Taylor's exact rule.
+        Click noise (pixels, per coordinate): where above 0, the Bayesian lift of the module
+        docstring (:func:`noisy_lift`); 0 = Taylor's exact rule.
     scale : array_like of shape (K,), optional
         Use these scales instead of bounding ``s`` from each keyframe alone (e.g. from
         :func:`sequence_scale`); links longer than ``s * l`` lie in the image plane.
@@ -189,7 +202,9 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None,
     Returns
     -------
     joints_3d : ndarray of shape (K, J, 3)
-        Camera frame, units of ``lengths``; ``x, y = pixel / s``, pelvis ``z = 0``.
+        Camera frame, units of ``lengths``; pelvis ``z = 0``.  ``x, y = pixel / s`` for exact
+        clicks; with noise each link keeps its length along its clicked image direction, so
+        the joints project near, not onto, the clicks.
     s : ndarray of shape (K,)
         Pixels per length unit of each keyframe.
 
@@ -228,29 +243,124 @@ def lift(joints_2d, depth, lengths, margin: float = DEFAULT_MARGIN, frames=None,
         raise EngineError(f"noise_px must be finite and >= 0, got {noise_px!r}")
     du = x[:, LINKS[:, 1]] - x[:, LINKS[:, 0]]                       # (K, L, 2) px
     d = np.linalg.norm(du, axis=-1)
-    s_min = ((d - 2.0 * np.sqrt(2.0) * noise[:, None]) / lengths).max(axis=1)
-    exact = scale_bounds(x, lengths)
-    # Discounting must never leave no scale at all: fall back to Taylor's bound if it would.
-    s_min = np.where(s_min > 0, s_min, exact)
+    s_min = scale_bounds(x, lengths)
     degenerate = np.flatnonzero(~(s_min > 0) | ~np.isfinite(s_min))
     if degenerate.size:
         raise EngineError(f"keyframe {names[degenerate[0]]}: all joints coincide, no scale s exists")
-    s = margin * s_min
+    given = None
     if scale is not None:
-        s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (k,)).copy()
-        bad = np.flatnonzero(~(np.isfinite(s) & (s > 0)))
+        given = np.broadcast_to(np.asarray(scale, dtype=np.float64), (k,)).copy()
+        bad = np.flatnonzero(~(np.isfinite(given) & (given > 0)))
         if bad.size:
-            raise EngineError(f"keyframe {names[bad[0]]}: scale must be positive, got {s[bad[0]]!r}")
+            raise EngineError(f"keyframe {names[bad[0]]}: scale must be positive, got {given[bad[0]]!r}")
 
+    noisy = noise > 0
+    s = margin * s_min if given is None else given
+    # Taylor's exact rule where the clicks are exact; s >= s_min keeps the radicand >= 0 up to
+    # rounding, and with a given scale a link longer than s * l lies in the image plane.
     planar = d ** 2 / s[:, None] ** 2                                 # (K, L)
-    # With noise_px = 0, s >= s_min makes the radicand >= 0 up to rounding; otherwise the
-    # links longer than the discounted bound allows are in the image plane.
-    dz = flags * np.sqrt(np.clip(lengths ** 2 - planar, 0.0, None))
+    depth_abs = np.sqrt(np.clip(lengths ** 2 - planar, 0.0, None))
+    flat = np.sqrt(np.maximum(lengths ** 2 - depth_abs ** 2, 0.0))   # image-plane length
+    if noisy.any():
+        s_n, u_n = noisy_lift(d[noisy], lengths, noise[noisy], None if given is None else given[noisy])
+        s[noisy] = margin * s_n if given is None else s_n
+        depth_abs[noisy] = u_n * lengths
+        flat[noisy] = np.sqrt(1.0 - u_n ** 2) * lengths
+    dz = flags * depth_abs
+    # Each link keeps its length along the measured image direction (a zero-length link's
+    # direction does not matter: it then points along the depth).
+    unit = du / np.maximum(d, 1e-300)[..., None]
+    dxy = np.where(noisy[:, None, None], unit * flat[..., None], du / s[:, None, None])
 
+    vec = np.concatenate([dxy, dz[..., None]], axis=-1)             # (K, L, 3)
     joints_3d = np.empty((k, J, 3))
-    joints_3d[..., :2] = x / s[:, None, None]
-    z = np.zeros((k, J))
-    for i, (p, c) in enumerate(LINKS):  # parents first: depth accumulates from the pelvis
-        z[:, c] = z[:, p] + dz[:, i]
-    joints_3d[..., 2] = z - z[:, [ROOT]]
+    joints_3d[:, ROOT, :2] = x[:, ROOT] / s[:, None]
+    joints_3d[:, ROOT, 2] = 0.0
+    for i, (p, c) in enumerate(LINKS):  # parents first: each link adds to its parent joint
+        joints_3d[:, c] = joints_3d[:, p] + vec[:, i]
     return joints_3d, s
+
+
+DEPTH_STEP = 1.0
+"""Grid of the link's elevation out of the image plane in :func:`noisy_lift`: neighbouring
+elevations project at most one noise standard deviation apart, where a sum over the grid of
+a Gaussian likelihood is its integral to ~exp(-2 pi**2), about 1e-9."""
+SCALE_RANGE = (0.5, 2.0)
+"""Scales searched by :func:`noisy_lift`, as factors of Taylor's bound: noise can inflate the
+bound (below 1) and a pose with every link foreshortened has a scale well above it."""
+COARSE_STEP = 0.02
+SCALE_STEP = 0.0025
+"""Relative steps of that search (log-spaced, a coarse pass then a fine one about its best),
+the fine one well below the scale's own uncertainty."""
+
+
+def _rice_loglik(d, nu, sigma):
+    """Log density of a measured length ``d`` given the true length ``nu`` (Rice), up to a
+    constant in ``d`` and ``sigma``: ``-(d - nu)**2 / (2 sigma**2) + log i0e(d nu / sigma**2)``.
+
+    ``log i0e`` is costly; above ``z = 4`` its asymptotic series (three terms, error < 1e-3,
+    far below the likelihood's own spread) stands in for it.
+    """
+    from scipy.special import i0e
+    d, nu = np.broadcast_arrays(d, nu)
+    z = d * nu / sigma ** 2
+    big = z > 4.0
+    out = np.empty(z.shape)
+    zb = z[big]
+    out[big] = -0.5 * np.log(2.0 * np.pi * zb) + np.log1p(0.125 / zb + 0.0703125 / zb ** 2)
+    out[~big] = np.log(i0e(z[~big]))
+    return out - 0.5 * ((d - nu) / sigma) ** 2
+
+
+def noisy_lift(d, lengths, noise_px, scale=None):
+    """Scale and depth fractions of keyframes from noisy projected link lengths.
+
+    The Bayesian version of Taylor's rule (module docstring): uniform link directions, Rice
+    noise on each projected length, the maximum-likelihood scale over the keyframe's links and
+    the posterior mean of each link's depth fraction.
+
+    Parameters
+    ----------
+    d : ndarray of shape (K, L)
+        Projected link lengths, pixels.
+    lengths : ndarray of shape (L,)
+    noise_px : ndarray of shape (K,)
+        Click noise, pixels per coordinate, > 0.
+    scale : ndarray of shape (K,), optional
+        Known scales (pixels per length unit); only the depths are estimated.
+
+    Returns
+    -------
+    s : ndarray of shape (K,)
+    u : ndarray of shape (K, L)
+        ``|dZ| / l`` in [0, 1].
+    """
+    sigma = np.sqrt(2.0) * np.asarray(noise_px, dtype=np.float64)     # noise of a difference
+    # Elevation phi in [0, pi/2]: u = sin(phi) uniform means a density cos(phi); a grid in
+    # phi resolves both the flat end (c = cos(phi) ~ 1) and the end-on end of the prior.
+    reach = (d / lengths).max() * SCALE_RANGE[1] * lengths.max()     # longest projection, px
+    bins = int(np.clip(np.ceil(0.5 * np.pi * reach / (DEPTH_STEP * sigma.min())), 64, 4096))
+    phi = (np.arange(bins) + 0.5) * (0.5 * np.pi / bins)
+    u, c, prior = np.sin(phi), np.cos(phi), np.log(np.cos(phi))
+    k = len(d)
+    if scale is None:
+        s_min = (d / lengths).max(axis=1)
+        s = np.empty(k)
+        nu = lengths[None, :, None] * c                                 # (1, L, G) per unit s
+        for i in range(k):   # (F, L, G) per keyframe: a few MB, whatever K is
+            def best(cand):
+                ll = _rice_loglik(d[i, None, :, None], cand[:, None, None] * nu, sigma[i]) + prior
+                top = ll.max(axis=-1)
+                evidence = top + np.log(np.exp(ll - top[..., None]).sum(axis=-1))   # (F, L)
+                return cand[np.argmax(evidence.sum(axis=1) - np.log(cand))]
+            # Coarse to fine: the evidence is smooth in log s at the noise's own scale.
+            lo, hi = np.log(s_min[i] * np.asarray(SCALE_RANGE))
+            coarse = best(np.exp(np.arange(lo, hi + COARSE_STEP / 2, COARSE_STEP)))
+            fine = np.log(coarse) + np.arange(-COARSE_STEP, COARSE_STEP + SCALE_STEP / 2, SCALE_STEP)
+            s[i] = best(np.exp(fine))
+    else:
+        s = np.asarray(scale, dtype=np.float64)
+    ll = _rice_loglik(d[..., None], s[:, None, None] * lengths[None, :, None] * c, sigma[:, None, None])
+    ll = ll + prior
+    w = np.exp(ll - ll.max(axis=-1, keepdims=True))
+    return s, (w * u).sum(axis=-1) / w.sum(axis=-1)

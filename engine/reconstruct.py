@@ -34,7 +34,7 @@ SOLVERS = ("lsq", "paper", "none")
 LENGTHS = ("annotation", "table", "footage")
 CLICK_NOISE = 0.02
 """Assumed click noise on keyframes (standard deviation per coordinate) as a fraction of the
-figure's image height, which :func:`engine.lift.lift` discounts when bounding the scale.
+figure's image height: the noise of :func:`engine.lift.lift`'s Bayesian lift.
 Where a joint centre lies inside a limb is itself uncertain by about a third of the limb's
 width, ~3 cm on a 1.7 m body (1.8%), and joints hidden behind the body are guessed; 2 px on
 a 150 px figure (the simulated annotator's visible joints) is 1.3%."""
@@ -144,9 +144,9 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         Keyframe click noise as a fraction of the figure's height (:data:`CLICK_NOISE`);
         0 for exact annotations (Taylor's exact scale bound).
     scale_from : {"keyframes", "sequence"}
-        Scale of the key poses: each keyframe's own noise-discounted bound (default), or the
+        Scale of the key poses: each keyframe's own maximum-likelihood scale (default), or the
         bound over every frame's 2D joints, median over 1 s (:func:`engine.lift.sequence_scale`).
-        Measured: "sequence" lowers sequence-aligned MPJPE on truth 2D + 2 px (300-frame
+        Measured (with the earlier noise-discounted lift): "sequence" lowers sequence-aligned MPJPE on truth 2D + 2 px (300-frame
         scene, lsq: 120 -> 102-115 mm, PA unchanged) but is much worse on the transfer
         stage's 2D of the 120-frame small scene (PA 97 -> 128 mm): the transfer's errors are
         not the white noise the discount assumes.
@@ -155,7 +155,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         before this option), the anthropometric table, or estimated from ``joints_2d`` itself
         (:func:`engine.limb_lengths.estimate_from_2d`, blended with the table where evidence is
         thin).  Default: "annotation" if the annotation gives lengths, else "footage".
-        Measured (bench/reconstruct.py): 300-frame scene, truth 2D + 2 px, PA-MPJPE lsq table
+        Measured (bench/reconstruct.py, earlier lift): 300-frame scene, truth 2D + 2 px, PA-MPJPE lsq table
         76.4 -> footage 68.5 mm (paper 80.5 -> 67.8; truth lengths 66.0 / 60.3); but on the
         transfer stage's 2D of the 120-frame small scene footage is worse (lsq 86.0 -> 91.6 mm).
     progress : callable, optional

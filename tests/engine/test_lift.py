@@ -140,3 +140,46 @@ def test_sequence_scale_recovers_the_camera_scale():
     np.testing.assert_allclose(s, s_true, rtol=0.01)
     with pytest.raises(EngineError, match="no frame has a link"):
         sequence_scale(x2, np.zeros((n, 15)), lengths, noise_px=0.0, window=5)
+
+
+def _relative_error(got, truth):
+    rel = lambda p: p - p[:, [8]]
+    return np.linalg.norm(rel(got) - rel(truth), axis=-1).mean()
+
+
+def test_noisy_lift_tends_to_taylor_as_the_noise_vanishes():
+    rng = np.random.default_rng(17)
+    lengths = default_limb_lengths()
+    truth = random_poses(rng, 6, lengths)
+    x2 = project(truth, np.full(6, 150.0), np.zeros((6, 2)))
+    exact, s_exact = lift(x2, flags_of(truth), lengths)
+    errors = []
+    for noise_px in (3.0, 0.3):
+        got, s = lift(x2, flags_of(truth), lengths, noise_px=noise_px)
+        errors.append(_relative_error(got, exact))
+        np.testing.assert_allclose(bone_lengths(got), np.broadcast_to(lengths, (6, L)), rtol=1e-9)
+    # The scale grid's step (0.5%) bounds how close the maximum-likelihood scale gets; the
+    # posterior mean of a flat link's depth is ~sqrt(noise / projected length) of its length.
+    np.testing.assert_allclose(s, s_exact, rtol=0.01)
+    assert errors[1] < 0.5 * errors[0]
+    assert errors[1] < 0.03 * lengths.mean()
+
+
+@pytest.mark.parametrize("noise_px", [1.0, 2.0, 4.0])
+def test_noisy_lift_beats_taylors_rule_on_noisy_clicks(noise_px):
+    """Poses drawn from the prior the lift assumes (uniform link directions), clicked with
+    Gaussian noise: the Bayesian lift's joints are closer to the truth than Taylor's exact
+    rule and than its noise-discounted bound, and its scale is nearer the true one."""
+    rng = np.random.default_rng(19)
+    lengths = default_limb_lengths()
+    k, s_true = 100, 90.0                      # a 1.7 m person ~150 px tall
+    truth = random_poses(rng, k, lengths)
+    x2 = project(truth, np.full(k, s_true), np.zeros((k, 2)))
+    x2 = x2 + rng.normal(scale=noise_px, size=x2.shape)
+    flags = flags_of(truth)
+    taylor, s_taylor = lift(x2, flags, lengths)
+    bayes, s_bayes = lift(x2, flags, lengths, noise_px=noise_px)
+    e_taylor, e_bayes = _relative_error(taylor, truth), _relative_error(bayes, truth)
+    assert e_bayes < 0.8 * e_taylor, (e_bayes, e_taylor)
+    assert np.median(np.abs(np.log(s_bayes / s_true))) < np.median(np.abs(np.log(s_taylor / s_true)))
+    np.testing.assert_allclose(bone_lengths(bayes), np.broadcast_to(lengths, (k, L)), rtol=1e-9)
