@@ -36,7 +36,7 @@ from .fileio import atomic_savez
 from .frst import radial_symmetry
 from .progress import report
 
-VERSION = 1
+VERSION = 2  # 2: feet keep their sides through a merged blob
 
 # Body proportions as fractions of standing height H (Winter 2009, Fig. 4.1, as in
 # skeleton.py): the head spans chin 0.870 H to crown 1.0 H, so its centre sits at ~0.935 H
@@ -426,7 +426,7 @@ def _unary(score: np.ndarray) -> np.ndarray:
         return np.where(score > 0, np.maximum(0.0, -np.log(np.maximum(score, 1e-12))), np.inf)
 
 
-def _viterbi(pos, unary, sigma, start, blurred=None):
+def _viterbi(pos, unary, sigma, start, blurred=None, radius=None):
     """Best path through a trellis whose states are tuples of candidate positions.
 
     Parameters
@@ -441,8 +441,12 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
         The only state allowed at t = 0 (the set-up frame's marks).  A missing component
         costs its share of ``unary`` (the 'missing' score) and no motion.
     blurred : ndarray of shape (T, S), bool, optional
-        States whose positions are too coarse to measure velocity by (both feet on one
-        merged blob): they keep the velocity they arrive with.
+        States whose components share one merged blob (both feet on one candidate): the
+        blob gives the pair's place, not each component's, so the components keep their
+        predicted offsets from the pair's middle (cut to ``radius``) and their common
+        velocity.
+    radius : ndarray of shape (T,), optional
+        Largest offset (px) of a component from a merged blob's centre: one foot radius.
 
     Returns
     -------
@@ -460,9 +464,10 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
     """
     T, S, m, _ = pos.shape
     blurred = np.zeros((T, S), bool) if blurred is None else np.asarray(blurred, bool)
+    radius = np.zeros(T) if radius is None else np.asarray(radius, float)
     D = np.full(S, np.inf)
     D[start] = 0.0
-    P = pos[0].copy()                      # (S, m, 2) last real position along the best path
+    P = pos[0].copy()                      # (S, m, 2) last position along the best path
     V = np.zeros((S, m, 2))                # velocity (px per frame) along the best path
     G = np.zeros((S, m))                   # frames since that position
     back = np.zeros((T, S), np.intp)
@@ -470,8 +475,21 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
     tau2 = TAU ** 2
     for t in range(1, T):
         X = pos[t]                                            # (S, m, 2)
+        bl = blurred[t]                                       # (S,)
         ahead = (G + 1.0)[:, :, None]
-        pred = P + DAMPING * V * ahead                        # (S_prev, m, 2)
+        # DAMPING is the share of the velocity that goes on each frame, so over g + 1
+        # unseen frames the displacement is V (d + d^2 + ... + d^(g+1)): a hidden foot
+        # comes to rest within a few frames instead of drifting off at constant speed.
+        pred = P + V * (DAMPING * (1.0 - DAMPING ** ahead) / (1.0 - DAMPING))  # (S_prev, m, 2)
+        # A merged blob shows where the pair is, not which foot is on which side.  Its motion
+        # cost is still scored at the blob itself (so it is chosen only where both feet's own
+        # motion leads onto it, not to explain a foot hidden further off), but each foot is
+        # then placed at the blob plus its predicted offset from the pair's middle, cut to
+        # one foot radius (both shoes inside one blob): the feet leave the merge on the sides
+        # they were on or heading for, not wherever the blob's two halves happen to be.
+        off = pred - pred.mean(axis=1, keepdims=True)                # (S_prev, m, 2)
+        n_off = np.linalg.norm(off, axis=-1, keepdims=True)
+        off = np.nan_to_num(off * np.minimum(1.0, radius[t] / np.maximum(n_off, 1e-9)))
         d2 = ((X[None, :, :, :] - pred[:, None, :, :]) ** 2).sum(-1)  # (S_prev, S, m)
         s = sigma[t] * (G[:, None, :] + 1.0)
         cost = np.minimum(d2 / s ** 2, tau2)
@@ -484,11 +502,21 @@ def _viterbi(pos, unary, sigma, start, blurred=None):
         back[t] = bp
         motion[t] = cost[bp, np.arange(S)]
         miss = np.isnan(X[:, :, 0])[:, :, None]
-        hold = miss | blurred[t][:, None, None]
-        # Velocity is smoothed over frames: one detection jumping inside a blob must not
-        # read as motion, while a swing that lasts keeps its velocity.
-        V = np.where(hold, V[bp], VELOCITY_MEMORY * V[bp] + (1 - VELOCITY_MEMORY) * (X - P[bp]) / ahead[bp])
-        P = np.where(miss, P[bp], X)
+        Xs = np.where(bl[:, None, None], X + off[bp], X)      # (S, m, 2) positions taken
+        # Velocity is smoothed over frames, so that one detection jumping inside a blob does
+        # not read as motion while a swing that lasts keeps its velocity.  On a merged blob
+        # the pair's common velocity is held (the blob centre wanders between the feet), and
+        # their relative velocity is read from the offsets: it dies out once the offset is
+        # cut at the blob's rim, i.e. when the feet stay together.
+        Vb, Pb = V[bp], P[bp]
+        upd = VELOCITY_MEMORY * Vb + (1 - VELOCITY_MEMORY) * (Xs - Pb) / ahead[bp]
+        if m > 1:
+            common = Vb.mean(axis=1, keepdims=True)
+            rel = (VELOCITY_MEMORY * (Vb - common) + (1 - VELOCITY_MEMORY)
+                   * (off[bp] - (Pb - Pb.mean(axis=1, keepdims=True))))
+            upd = np.where(bl[:, None, None], common + np.nan_to_num(rel), upd)
+        V = np.where(miss, Vb, np.nan_to_num(upd))
+        P = np.where(miss, Pb, Xs)
         G = np.where(miss[:, :, 0], G[bp] + 1.0, 0.0)
     path = np.zeros(T, np.intp)
     path[-1] = int(np.argmin(D))
@@ -532,15 +560,16 @@ def _feet_states(cands: Sequence[FrameCandidates]):
     return pos, unary, li, ri
 
 
-def _run_both_ways(pos, unary, sigma, frame, start_state, blurred=None):
+def _run_both_ways(pos, unary, sigma, frame, start_state, blurred=None, radius=None):
     """Viterbi forward and backward from the set-up frame; the path over all T frames."""
     T, m = len(pos), pos.shape[2]
     path, motion = np.zeros(T, np.intp), np.zeros((T, m))
     blurred = np.zeros(unary.shape, bool) if blurred is None else blurred
-    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state, blurred[frame:])
+    radius = np.zeros(T) if radius is None else radius
+    path[frame:], motion[frame:] = _viterbi(pos[frame:], unary[frame:], sigma[frame:], start_state, blurred[frame:], radius[frame:])
     if frame > 0:
         bwd, bmotion = _viterbi(pos[frame::-1], unary[frame::-1], sigma[frame::-1], start_state,
-                                blurred[frame::-1])
+                                blurred[frame::-1], radius[frame::-1])
         path[:frame + 1], motion[:frame + 1] = bwd[::-1], bmotion[::-1]
     return path, motion
 
@@ -639,7 +668,7 @@ def track(candidates: Sequence[FrameCandidates], setup: dict, fps: float = 30.0,
     start = int(np.flatnonzero((li == 0) & (ri == 1))[0])
     # Both feet on one merged blob: no velocity can be read there.
     merged = np.broadcast_to((li == ri) & (li < K), funary.shape)
-    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start, merged)
+    fpath, feet_motion = _run_both_ways(fpos, funary, SIGMA_FOOT * scale * per_frame, frame, start, merged, FOOT_RADIUS * scale)
     feet = fpos[np.arange(N), fpath]                    # (N, 2, 2)
     feet_lost = np.isnan(feet[:, :, 0])
     fs = np.concatenate([np.stack([c.feet_score for c in cands]), np.zeros((N, 1))], axis=1)

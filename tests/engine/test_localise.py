@@ -199,6 +199,52 @@ def test_track_keeps_foot_identity_when_feet_cross():
     assert np.abs(loc.feet[:, 1, 0] - x_right).max() < 5
 
 
+def test_track_keeps_foot_sides_when_feet_meet_and_part_again():
+    # The feet close together slowly, stand merged in one blob for 10 frames and part on the
+    # sides they came from (a closing step).  Holding both feet at the blob with their
+    # approach velocities would send each out on the other's side.
+    approach, together, part = 10, 10, 10
+    half = np.concatenate([8 - 0.5 * np.arange(approach), np.full(together, 3.0),
+                           3 + 1.0 * np.arange(1, part + 1)])     # half the separation, px
+    T = len(half)
+    xl, xr = 115 - half, 115 + half
+    feet = []
+    for t in range(T):
+        pts = [(xl[t], 150, 0.9), (xr[t], 151, 0.9)]
+        if 2 * half[t] < 2 * L.FOOT_RADIUS * 100:       # closer than a shoe's width: one blob
+            pts = [(115, 150.5, 0.9)]
+        feet.append(pts[::-1])                          # candidate order says nothing
+    heads = [[(115, 60, 0.9)] for _ in range(T)]
+    setup = {"frame": 0, "head": (115, 60), "l_foot": (xl[0], 150), "r_foot": (xr[0], 151)}
+    loc = L.track(_cands(heads, feet), setup)
+    assert np.abs(loc.feet[:, 0, 0] - xl).max() < 4
+    assert np.abs(loc.feet[:, 1, 0] - xr).max() < 4
+
+
+def test_hidden_foot_is_not_extrapolated_far_at_constant_speed():
+    # The right foot swings at 3 px a frame, stops while hidden (frames 8-19) and is seen
+    # again where it stopped; from then on a stray blob also sits where constant speed
+    # through the gap would have led.  Velocity dies out while unseen, so the foot is
+    # re-acquired where it is, not on the stray.
+    T, hide = 30, range(8, 20)
+    xr = np.minimum(150 + 3.0 * np.arange(T), 150 + 3.0 * 10)
+    feet = []
+    for t in range(T):
+        pts = [(100, 150, 0.9)]
+        if t not in hide:
+            pts.append((xr[t], 150, 0.9))
+        if t > hide[-1]:
+            pts.append((150 + 3.0 * (hide[-1] + 1), 150, 0.9))
+        feet.append(pts)
+    heads = [[(125, 60, 0.9)] for _ in range(T)]
+    setup = {"frame": 0, "head": (125, 60), "l_foot": (100, 150), "r_foot": (150, 150)}
+    loc = L.track(_cands(heads, feet), setup)
+    seen = np.array([t not in hide for t in range(T)])
+    assert np.abs(loc.feet[seen, 1, 0] - xr[seen]).max() < 1e-6
+    assert loc.feet_lost[list(hide), 1].all() and not loc.feet_lost[seen].any()
+    assert np.abs(loc.feet[:, 0, 0] - 100).max() < 1e-6
+
+
 def test_setup_marks_outside_the_image(walk):
     folder, heads, feet, _ = walk
     setup = _setup(heads, feet)
