@@ -221,16 +221,29 @@ def _clip_file(video: Path, source, link_dir: Path):
 
     A whole image folder or video opens as it is.  A sub-range (``--frames``) of an image
     folder is given as a folder of links to its frames (Blender's clips and the add-on's
-    frame mapping count from a sequence's first image).  A sub-range of a video file has
-    no such clip: None, and the verification shows the renders without the input frames.
+    frame mapping count from a sequence's first image).  A sub-range of a video file is
+    written out as a JPEG sequence, one frame at a time (a clip's frame offset would make
+    every engine frame number a video frame number, not a row of the run); frames that do
+    not decode are left out, so the clip holds the run's decodable prefix.
     """
     video = Path(video)
+    import shutil
     if not video.is_dir():
-        return video if source.start == 0 else None
+        if source.start == 0:
+            return video
+        shutil.rmtree(link_dir, ignore_errors=True)
+        link_dir.mkdir(parents=True)
+        import cv2
+        for i, image in source:
+            if image is None:
+                break
+            target = link_dir / f"{i:05d}.jpg"
+            if not cv2.imwrite(str(target), image, [cv2.IMWRITE_JPEG_QUALITY, 95]):
+                raise pipeline_error(f"{target}: cannot write the clip's frame")
+        return link_dir / "00000.jpg" if (link_dir / "00000.jpg").exists() else None
     files = [source.file(i) for i in range(len(source))]
     if source.start == 0:
         return files[0]
-    import shutil
     shutil.rmtree(link_dir, ignore_errors=True)
     link_dir.mkdir(parents=True)
     for i, f in enumerate(files):

@@ -338,6 +338,34 @@ def test_a_frame_range_keeps_video_numbering_and_a_blend_camera_works(e2e, tmp_p
     assert (out / "verify" / "contact_sheet.png").exists()
 
 
+def test_a_frame_range_of_a_video_file_shows_its_input_frames(e2e, tmp_path):
+    """--frames on a video file: the clip starts at the range, so the verification tiles show
+    the input frames (the same three panels as a whole-folder run) of the right video frames."""
+    scene, first, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    pngs = sorted((scene / "main").glob("*.png"))[:70]
+    h, w = cv2.imread(str(pngs[0])).shape[:2]
+    video = tmp_path / "main.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (w, h))
+    for p in pngs:
+        writer.write(cv2.imread(str(p)))
+    writer.release()
+    out = tmp_path / "range"
+    r = _batch("--video", video, "--out", out, "--frames", "20:70", "--simulate-annotator", scene / "truth.npz",
+               "--reference-camera", scene / "truth.npz", "--reference-video", scene / "reference",
+               "--verify-every", "10")
+    assert r.returncode == 0, r.stderr[-3000:]
+    clip = sorted((out / "cache" / "clip_main").glob("*.jpg"))
+    assert len(clip) == 50
+    for row in (0, 49):   # the clip's frames are the range's, lossy codec aside
+        got = cv2.imread(str(clip[row])).astype(float)
+        assert np.abs(got - cv2.imread(str(pngs[20 + row]))).mean() < 4.0
+        assert np.abs(got - cv2.imread(str(pngs[row]))).mean() > np.abs(got - cv2.imread(str(pngs[20 + row]))).mean()
+    tile = cv2.imread(str(sorted((out / "verify").glob("frame_*.png"))[0]))
+    whole = cv2.imread(str(sorted((first / "verify").glob("frame_*.png"))[0]))
+    assert tile.shape == whole.shape
+
+
 def test_ctrl_c_exits_130(small_scene, tmp_path):
     import signal
     import time

@@ -199,7 +199,10 @@ def test_small_scene_truth_2d(small_scene):
                                             - x2, axis=-1))
     # Fitted to the 2D: closer to the true 2D than the smooth estimate, within the noise.
     assert px(res["joints_3d"]) < min(px(res["initial_joints_3d"]), 1.5 * sigma)
-    assert pa < 1.05 * pa0                           # and no worse in 3D (depth is the key poses')
+    # With independent 2D evidence on every frame, refinement is well under the smooth
+    # key-pose interpolation: bench/reconstruct.py --run measured 0.71-0.78 of it on the
+    # bench clips (truth 2D + 2 px); this scene 0.73.
+    assert pa < 0.85 * pa0, (pa, pa0)
     assert pa < 250.0                                # mm: a human-shaped, roughly right motion
 
 
