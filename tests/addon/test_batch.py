@@ -180,6 +180,23 @@ def test_python_dash_m_entry_bootstraps_the_package(tmp_path):
     assert res.returncode == 0 and "Exit codes" in res.stdout
 
 
+def test_blender_dash_p_entry_runs_from_any_folder(small_scene, tmp_path):
+    """`blender -b -P addon/batch.py -- ...` as Blender runs it: bpy already imported, the
+    script executed as __main__ by path, Blender's own arguments before `--`, another cwd.
+    (No Blender binary here: the pinned bpy wheel stands in for it.)"""
+    script = ROOT / "addon" / "batch.py"
+    out = tmp_path / "out"
+    argv = ["blender", "-b", "-P", str(script), "--", "--video", str(small_scene / "main"), "--out", str(out),
+            "--simulate-annotator", str(small_scene / "truth.npz"), "--no-render"]
+    code = ("import runpy, sys, bpy\n"
+            f"sys.argv = {argv!r}\n"
+            f"runpy.run_path({str(script)!r}, run_name='__main__')\n")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (out / "result.npz").exists() and (out / "metrics.json").exists()
+    assert "PA-MPJPE" in res.stdout
+
+
 # ------------------------------------------------------------------------------ on a real scene
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync")
