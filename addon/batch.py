@@ -71,6 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--simulate-annotator", metavar="TRUTH", help="a scene's truth.npz: the simulated annotator "
                                                                  "answers for the keyframes, and the run is scored")
     p.add_argument("--frames", help="A:B, video frames A (first) to B (exclusive)")
+    p.add_argument("--fps", type=float, default=None, help="frame rate of the video (default: its metadata; "
+                                                           "image folders: 30); sets T and the smoothing")
     p.add_argument("--setup-frame", type=int, default=None, help="frame of the set-up marks (default: first)")
     p.add_argument("--verify-every", type=int, default=None, help="render every k-th frame for verification")
     p.add_argument("--no-render", action="store_true", help="skip scene.blend, motion.bvh and verify/")
@@ -88,7 +90,7 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render)
+        render=not args.no_render, fps=args.fps)
 
 
 VERIFY_TILES = 24
@@ -144,7 +146,7 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     scene.frame_end = scene.frame_start + n - 1
     if settings.reference_video is not None:
         from ..engine.frames import open_frames
-        with open_frames(settings.reference_video, frames=settings.frames) as ref_src:
+        with open_frames(settings.reference_video, frames=settings.frames, fps=settings.fps) as ref_src:
             ref_file = _clip_file(settings.reference_video, ref_src, settings.out / "cache" / "clip_ref")
         if ref_file is not None:
             s.ref_clip = bpy.data.movieclips.load(str(ref_file))

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "keypose"
 DEFAULT_BVH = ROOT / "scenes" / "motion" / "cmu_002_07.bvh"
@@ -124,7 +126,8 @@ def main(argv=None) -> int:
     argv = ["--video", str(scene / "main"), "--out", str(out),
             "--simulate-annotator", str(scene / "truth.npz"),
             "--reference-camera", str(scene / "truth.npz"),
-            "--reference-video", str(scene / "reference")]
+            "--reference-video", str(scene / "reference"),
+            "--fps", f"{float(np.load(scene / 'truth.npz')['fps']):g}"]   # a folder has no frame rate
     code = batch.main(argv)
     wall = time.monotonic() - t0
     if code != pipeline.EXIT_OK:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import shutil
 import sys
 import time
@@ -71,7 +72,8 @@ class Settings:
 
     ``frames`` is ``(first, stop)`` in the video's numbering, stop exclusive, or None for all.
     ``truth`` is a scene's ``truth.npz``: the simulated annotator answers from it and the run
-    is scored against it.  ``reference_camera`` is a JSON of K, R, t, a ``truth.npz``, or a
+    is scored against it.  ``fps`` overrides the video's frame rate (image folders have none
+    and are read at 30): it sets T and the refinement's smoothing.  ``reference_camera`` is a JSON of K, R, t, a ``truth.npz``, or a
     ``.blend`` holding a camera.
     """
     video: Path
@@ -89,6 +91,7 @@ class Settings:
     setup_frame: Optional[int] = None
     verify_every: Optional[int] = None
     render: bool = True
+    fps: Optional[float] = None
 
     def __post_init__(self):
         self.video = Path(self.video)
@@ -212,8 +215,10 @@ def open_video(settings: Settings):
     from ..engine.frames import open_frames
     if not settings.video.exists():
         raise BatchError(EXIT_BAD_INPUT, f"--video {settings.video}: no such video file or image folder")
+    if settings.fps is not None and not (math.isfinite(settings.fps) and settings.fps > 0):
+        raise BatchError(EXIT_BAD_INPUT, f"--fps {settings.fps}: must be a positive number of frames per second")
     try:
-        return open_frames(settings.video, frames=settings.frames)
+        return open_frames(settings.video, frames=settings.frames, fps=settings.fps)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"--video: {exc}") from None
 
@@ -383,6 +388,10 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     start = source.start
     clear = check_output_folder(settings)
     truth = load_truth(settings.truth, source) if settings.truth is not None else None
+    if truth is not None and "fps" in truth and settings.fps is None \
+            and abs(float(truth["fps"]) - source.fps) > 1e-3 * source.fps:
+        log(f"{settings.truth} was filmed at {float(truth['fps']):g} fps, the video is read at "
+            f"{source.fps:g} fps (pass --fps {float(truth['fps']):g} to match it)")
     ref_camera = load_reference_camera(settings.reference_camera, source) if settings.reference_camera else None
     ann_file = load_annotations(settings, source) if truth is None else None
     if clear:

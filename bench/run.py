@@ -137,12 +137,13 @@ def clips(names=None, max_frames=None) -> list:
 # ------------------------------------------------------------------------------ whole method
 def run_clip(name: str, bvh: Path, options: list, size: str, log=print) -> dict:
     """Build (or reuse) the clip's scene, run the batch on it, score it. Returns figures."""
+    import numpy as np
     from keypose.addon import batch, demo, pipeline
     scene_dir = OUT / "scenes" / name
     scene, build_s, built = demo.ensure_scene(bvh, scene_dir, list(options) + ["--size", size], log=log, nice=True)
     settings = pipeline.Settings(video=scene / "main", out=OUT / "runs" / name, truth=scene / "truth.npz",
                                  reference_camera=scene / "truth.npz", reference_video=scene / "reference",
-                                 overwrite=True)
+                                 overwrite=True, fps=float(np.load(scene / "truth.npz")["fps"]))
     outcome = pipeline.run(settings, progress=batch.StageProgress(), log=log, blender_steps=batch.blender_steps)
     if outcome.code != pipeline.EXIT_OK:
         raise RuntimeError(f"{name}: batch stopped with code {outcome.code}: {outcome.message}")

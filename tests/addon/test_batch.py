@@ -70,7 +70,7 @@ def test_annotations_that_are_not_json_exit_2(tmp_path, capsys, frames_dir):
 
 @pytest.mark.parametrize("option, value, words", [
     ("--frames", "9:3", "--frames"), ("--frames", "x", "--frames"), ("--alpha", "1.5", "--alpha"),
-    ("--T", "0", "--T"), ("--beta", "-1", "--beta"),
+    ("--T", "0", "--T"), ("--beta", "-1", "--beta"), ("--fps", "0", "--fps"), ("--fps", "nan", "--fps"),
 ])
 def test_bad_options_exit_2(tmp_path, capsys, frames_dir, option, value, words):
     code, _, err = _run(capsys, "--video", frames_dir, "--out", tmp_path / "out", option, value)
@@ -370,8 +370,10 @@ def test_a_frame_range_of_a_video_file_shows_its_input_frames(e2e, tmp_path):
     out = tmp_path / "range"
     r = _batch("--video", video, "--out", out, "--frames", "20:70", "--simulate-annotator", scene / "truth.npz",
                "--reference-camera", scene / "truth.npz", "--reference-video", scene / "reference",
-               "--verify-every", "10")
+               "--verify-every", "10", "--fps", "50")
     assert r.returncode == 0, r.stderr[-3000:]
+    from keypose.engine import results
+    assert float(results.load(out / "result.npz")["fps"]) == 50.0   # --fps overrides the file's 25
     clip = sorted((out / "cache" / "clip_main").glob("*.jpg"))
     assert len(clip) == 50
     for row in (0, 49):   # the clip's frames are the range's, lossy codec aside
