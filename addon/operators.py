@@ -111,7 +111,8 @@ def analysis_inputs(context) -> dict:
     tracks.clip_size(s.clip)
     return dict(video=str(tracks.video_path(s.clip)), setup=_setup_or_error(s.clip, s),
                 cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha,
-                T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta)
+                T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta,
+                fps=tracks.clip_fps(s.clip, context.scene))
 
 
 def run_analyse(inputs: dict, progress=None):
@@ -613,7 +614,7 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
             from ..engine import progress as prog, results
             from ..engine.frames import open_frames
             analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.2))
-            source = open_frames(inputs["video"])
+            source = open_frames(inputs["video"], fps=inputs["fps"])
             joints_2d, conf = stage("transfer", "transfer")(source, analysis, ann, prog.scaled(progress, 0.2, 0.6))
             result = stage("reconstruct", "reconstruct")(
                 joints_2d, conf, {"upper": analysis.upper, "lower": analysis.lower}, ann, solver=solver,

@@ -54,6 +54,13 @@ def video_path(clip) -> Path:
     return path.parent if clip.source == 'SEQUENCE' else path
 
 
+def clip_fps(clip, scene) -> float:
+    """Frame rate of the clip: a movie's own, else (an image sequence) the scene's."""
+    if clip.fps > 0:
+        return float(clip.fps)
+    return float(scene.render.fps) / float(scene.render.fps_base or 1.0)
+
+
 def _sequence_first(clip) -> int:
     """Number of the clip's first image minus the folder's lowest image number (0 for movies)."""
     if clip.source != 'SEQUENCE':

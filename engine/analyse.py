@@ -226,7 +226,7 @@ def _localisation_load(arrays):
 # the stage
 
 def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, beta=None, progress=None,
-            localisation=None, pictures: bool = True) -> Analysis:
+            localisation=None, pictures: bool = True, fps=None) -> Analysis:
     """Localise, extract features, compute the distance matrices and select keyframes.
 
     Parameters
@@ -250,6 +250,9 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         Head/feet tracks to use instead of running :func:`engine.localise.localise`.
     pictures : bool
         Draw the PNGs (matrix, occurrence graph, contact sheet per part).
+    fps : float, optional
+        Frame rate when ``video`` is a path, overriding its metadata (a folder of images has
+        none: :func:`engine.frames.open_frames`); it sets the default T.
 
     Returns
     -------
@@ -262,7 +265,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     """
     from .frames import FrameSource, open_frames
 
-    source = video if isinstance(video, FrameSource) or hasattr(video, "read") else open_frames(video)
+    source = video if isinstance(video, FrameSource) or hasattr(video, "read") else open_frames(video, fps=fps)
     N = len(source)
     if N == 0:
         raise EngineError(f"{getattr(source, 'path', video)}: the video has no frames")

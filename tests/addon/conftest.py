@@ -44,6 +44,9 @@ def clip(kp, scene_dir):
     bpy.ops.keypose.load_clip(filepath=str(first))
     clip = bpy.context.scene.keypose.clip
     assert clip is not None and clip.source == 'SEQUENCE'
+    # An image sequence has no frame rate of its own: a person sets the scene's to the footage's.
+    with np.load(scene_dir / "truth.npz") as data:
+        bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = int(round(float(data["fps"]))), 1.0
     return clip
 
 

@@ -40,6 +40,15 @@ def test_pixel_and_frame_conventions(clip, truth):
     assert operators.current_frame(bpy.context) == 7
 
 
+def test_an_image_sequence_runs_at_the_scene_frame_rate(clip):
+    """A sequence has no rate of its own (Blender reports 0): the scene's, with its base."""
+    assert clip.fps == 0
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 30, 1.001          # NTSC 29.97
+    assert tracks.clip_fps(clip, scene) == pytest.approx(30 / 1.001)
+    scene.render.fps_base = 1.0
+
+
 def test_tracks_round_trip_and_blend_reopen(clip, truth, tmp_path):
     s = bpy.context.scene.keypose
     ann = simulated(truth)
