@@ -80,9 +80,24 @@ def line(name, res, truth_cam, seconds=None):
     return pa
 
 
+def propagated_clicks(truth_2d, ann, keysets):
+    """(N, J, 2) a perfect transfer: every frame's true 2D plus the click errors of the keyframe
+    it is assigned to (per body part), which any transfer of clicked joints carries along."""
+    frames = np.asarray(ann.frames)
+    row = {int(f): i for i, f in enumerate(frames)}
+    clicks = np.asarray(ann.joints) - truth_2d[frames]
+    x = truth_2d.copy()
+    for part, ids in (("upper", UPPER_BODY), ("lower", LOWER_BODY)):
+        ks = keysets[part]
+        rows = np.array([row[int(f)] for f in np.asarray(ks.frames)[np.asarray(ks.assign)]])
+        x[:, ids] += clicks[rows][:, ids]
+    return x
+
+
 def from_run(run_dir, truth_path, lengths_list, seed=0):
     """Re-run the 3D stage on a batch run's own inputs (its transfer 2D, keyframes, annotations)
-    and on controlled substitutes, to see which input limits the refinement."""
+    and on controlled substitutes, to see which input limits the refinement: the truth's 2D
+    with independent noise, and a perfect transfer that carries the keyframes' click errors."""
     from engine import annotations as annotations_io
     run = Path(run_dir)
     res0 = dict(np.load(run / "result.npz"))
@@ -110,7 +125,8 @@ def from_run(run_dir, truth_path, lengths_list, seed=0):
     sigma = annotate_sim.noise_scale(truth["width"], truth["height"], 2.0)
     truth_lengths = bone_lengths(cam).mean(0)
     inputs = {"transfer2D": (x2, conf),
-              "truth2D+2px": (truth["joints_2d"] + rng.normal(scale=sigma, size=x2.shape), np.ones_like(conf))}
+              "truth2D+2px": (truth["joints_2d"] + rng.normal(scale=sigma, size=x2.shape), np.ones_like(conf)),
+              "perfect-transfer": (propagated_clicks(truth["joints_2d"], ann, ks), np.ones_like(conf))}
     for label, (xx, cc) in inputs.items():
         for lengths in lengths_list:
             choice = truth_lengths if lengths == "truth" else lengths

@@ -285,10 +285,20 @@ def test_batch_headline_figures(e2e):
     assert reported["pck_10"] > 0.9
 
 
-@pytest.mark.xfail(strict=True, reason="issue 4: refinement gains only 4-9% over the key-pose interpolation "
-                                       "(make bench 14:45 UTC, 640x360: 76.3 vs 79.7, 91.8 vs 97.4, 79.7 vs 87.4, "
-                                       "101.8 vs 109.8, 96.4 vs 100.5 mm on 1800 frames); strict: remove this "
-                                       "mark once it is well under")
+def test_refinement_improves_on_the_keyframe_interpolation(e2e):
+    """Refinement helps: PA-MPJPE under that of the smooth key-pose interpolation alone
+    (`initial_joints_3d`, the result's own).  This scene measured 0.92 of it; `make bench`
+    0.91-0.99 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
+    refined, interpolated, _ = _pa(e2e)
+    assert refined < 0.97 * interpolated, (refined, interpolated)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
+                                       "joints of every frame are transferred from clicked keyframes and "
+                                       "carry their click errors, and even a perfect transfer carrying them "
+                                       "refines to only 0.93/0.94 of the interpolation (bench/reconstruct.py "
+                                       "--run, perfect-transfer; 0.72-0.78 with independent 2D noise). "
+                                       "Strict: remove this mark once it is met")
 def test_refinement_beats_the_keyframe_interpolation(e2e):
     """Refinement is shown to help: PA-MPJPE well under that of the smooth key-pose
     interpolation alone (`initial_joints_3d`, the result's own)."""
