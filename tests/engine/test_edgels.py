@@ -107,3 +107,27 @@ def test_match_finds_far_neighbour_behind_many_wrong_angles():
     a = Edgels(np.zeros((1, 2), np.float32), np.array([[1, 0]], np.float32), np.zeros(1, np.int8), np.zeros(1, np.int8))
     idx, dist = match_edgels(a, b)
     assert idx[0] == n and dist[0] == pytest.approx(20.0)
+
+
+def test_which_foot_is_which_does_not_change_the_features(small_scene):
+    """The method uses the feet only through their midpoint and as a pair (alignment, hip line,
+    core lines), so a localisation that swaps left and right gives the same edge elements and
+    the same alignment: identity swaps cost the distance matrices and the transfer nothing."""
+    import cv2
+    from keypose.engine.edgels import extract_edgels
+    from keypose.engine.regions import learn_regions
+    from keypose.engine.transfer import align_head_feet
+    truth = np.load(small_scene / "truth.npz")
+    head = truth["joints_2d"][:, 0]
+    feet = truth["feet_2d"]
+    image0 = cv2.imread(str(sorted((small_scene / "main").glob("*.png"))[0]))
+    model = learn_regions(image0, {"frame": 0, "head": head[0], "l_foot": feet[0, 0], "r_foot": feet[0, 1]})
+    t = 40
+    image = cv2.imread(str(sorted((small_scene / "main").glob("*.png"))[t]))
+    a = extract_edgels(image, model, head[t], feet[t])
+    b = extract_edgels(image, model, head[t], feet[t, ::-1])
+    assert len(a) > 50
+    for name in ("points", "tangents", "labels", "part", "transform"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_allclose(align_head_feet(head[0], feet[0], head[t], feet[t]),
+                               align_head_feet(head[0], feet[0, ::-1], head[t], feet[t, ::-1]), atol=1e-9)
