@@ -271,17 +271,17 @@ def _pa(e2e):
 def test_batch_headline_figures(e2e):
     """The figures the batch reports are the truth's, and within the bands `make bench` measured.
 
-    `make bench` (BENCHMARKS.md, 2026-12-12; whole clips at 640x360 and the 1800-frame
-    sequence): PA-MPJPE 76-102 mm, reference-view error 0.063-0.088 of the height, PCK@10%
-    0.97-1.0, 3.3-11% of frames annotated; 120-frame clips at 320x180: 94-103 mm, 0.057-0.079.
-    This scene (120 frames, 320x180) measured 110-123 mm and 0.076-0.108 as the stages
-    changed; the bounds leave that margin and still catch a broken stage.
+    `make bench` (BENCHMARKS.md, 2026-12-12 15:54 UTC; whole clips at 640x360 and the
+    1800-frame sequence): PA-MPJPE 55-83 mm, reference-view error 0.035-0.057 of the height,
+    PCK@10% 0.95-1.0, 1.2-13% of frames annotated.  This scene (120 frames, 320x180) measured
+    63-71 mm and 0.043-0.05; before the Bayesian lift it measured 110-123 mm and 0.076-0.108,
+    which these bounds would catch.
     """
     refined, interpolated, reported = _pa(e2e)
     assert reported["pa_mpjpe_mm"] == pytest.approx(refined, rel=1e-6)
     assert reported["annotated_share"] < 0.25
-    assert refined < 140.0, refined
-    assert reported["ref_error_height"] < 0.12
+    assert refined < 100.0, refined
+    assert reported["ref_error_height"] < 0.075, reported["ref_error_height"]
     assert reported["pck_10"] > 0.9
 
 
