@@ -40,7 +40,8 @@ lsq smoothness weight is that of the Whittaker smoother with the same half-power
 Outliers (section 7): a 2D joint that jumps away from its own temporal median by more than
 ``OUTLIER_Z`` robust standard deviations of that joint is treated as missing; after the lsq
 fit, joints whose reprojection residual is an outlier of the fit are removed too and the fit
-repeated.  Their frames then follow the smooth neighbours (interpolation).
+repeated.  Both tests' scale is at least the orthographic model's own error
+(:data:`MODEL_ERROR`).  Their frames then follow the smooth neighbours (interpolation).
 """
 from __future__ import annotations
 
@@ -86,6 +87,16 @@ HUBER_Z = 3.0
 NOISE_FLOOR = 0.002
 """Smallest 2D noise level assumed, as a fraction of the person's image height: real data is
 never cleaner than about a pixel, and a zero estimate would make every residual an outlier."""
+MODEL_ERROR = 0.01
+"""Smallest residual scale of the outlier tests, as a fraction of the person's image height:
+the scaled orthographic model of a perspective image is itself off by about the body's depth
+extent over the camera distance times a joint's offset from the pelvis (+-0.3 m at 5-20 m,
+joints up to half the height away: 0.8-3% of the height), so residuals below that are the
+model's, not outliers.  Measured (lsq, footage lengths): the bench runs' transfer 2D, PA-MPJPE
+83.3/71.0/55.3/63.4/81.5 -> 82.1/70.6/54.5/63.2/80.7 mm (cmu_002_07, cmu_005_02, cmu_006_02,
+cmu_002_05, long_1800); exact truth 2D on every frame (cmu_002_07) 69.6 -> 64.4 mm, with 1234
+-> 270 joints rejected.  Also raising the Huber threshold to it gave 56.8 mm on exact 2D but
+0.2-3 mm worse on four of the five transfer runs, so the fit keeps the noise level."""
 WINDOW = 300
 """lsq: frames per solved window; overlap of WINDOW // 4 on each side is re-solved."""
 
@@ -711,15 +722,18 @@ def refine(initial, joints_2d, confidence, lengths, solver="lsq", fps=None, prog
     lengths = check_lengths(lengths)
     fps = DEFAULT_FPS if fps is None else float(fps)
     s0, _, _ = fit_placement(x3, x2, conf)
-    sigma = noise_level(x2, conf, person_height(lengths) * float(np.median(s0)))
-    outlier = detect_jumps(x2, conf, fps, sigma)
+    height_px = person_height(lengths) * float(np.median(s0))
+    sigma = noise_level(x2, conf, height_px)
+    # Outliers are judged against the model's own error as well as the noise.
+    sigma_out = max(sigma, MODEL_ERROR * height_px)
+    outlier = detect_jumps(x2, conf, fps, sigma_out)
     use = np.where(outlier, 0.0, conf)
     if solver == "paper":
         joints, scale, iters = solve_paper(x3, x2, use, lengths, fps=fps, progress=progress)
     else:
         joints, scale, info = solve_lsq(x3, x2, use, lengths, fps=fps, sigma_px=sigma, progress=progress)
         iters = info["iterations"]
-        more = reprojection_outliers(joints, scale, x2, use, sigma)
+        more = reprojection_outliers(joints, scale, x2, use, sigma_out)
         if more.any():
             outlier |= more
             use = np.where(outlier, 0.0, conf)

@@ -215,3 +215,18 @@ def test_sequence_scale_option():
     assert err < 0.05                                # metres, exact orthographic data
     with pytest.raises(EngineError, match="scale_from"):
         reconstruct(x2, np.ones((60, J)), ks, ann, scale_from="magic")
+
+
+def test_exact_perspective_2d_is_not_rejected_as_outliers(small_scene):
+    """The truth's own 2D (a perspective camera) on every frame: what the orthographic model
+    cannot fit is the model's error, not outliers (refine.MODEL_ERROR)."""
+    from keypose.engine import annotate_sim, keyframes as kf
+    truth = dict(np.load(small_scene / "truth.npz"))
+    fps = float(truth["fps"])
+    x2 = truth["joints_2d"]
+    rel2 = x2 - x2[:, [8]]
+    D = np.linalg.norm(rel2[:, None] - rel2[None], axis=-1).mean(-1).astype(np.float32)
+    ks = kf.select_keyframes(D, fps=fps)
+    ann = annotate_sim.simulate(truth, ks.frames)
+    res = reconstruct(x2, np.ones((len(x2), J)), {"upper": ks, "lower": ks}, ann, fps=fps)
+    assert res["outlier"].mean() < 0.02, res["outlier"].mean()
