@@ -288,7 +288,7 @@ def test_batch_headline_figures(e2e):
 def test_refinement_improves_on_the_keyframe_interpolation(e2e):
     """Refinement helps: PA-MPJPE under that of the smooth key-pose interpolation alone
     (`initial_joints_3d`, the result's own).  This scene measured 0.92 of it; `make bench`
-    0.91-0.99 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
+    0.90-0.95 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
     refined, interpolated, _ = _pa(e2e)
     assert refined < 0.97 * interpolated, (refined, interpolated)
 
