@@ -73,8 +73,8 @@ class Settings:
     ``frames`` is ``(first, stop)`` in the video's numbering, stop exclusive, or None for all.
     ``truth`` is a scene's ``truth.npz``: the simulated annotator answers from it and the run
     is scored against it.  ``fps`` overrides the video's frame rate (image folders have none
-    and are read at 30): it sets T and the refinement's smoothing.  ``reference_camera`` is a JSON of K, R, t, a ``truth.npz``, or a
-    ``.blend`` holding a camera.
+    and are read at 30): it sets T and the refinement's smoothing.  ``reference_camera`` is a
+    JSON of K, R, t, a ``truth.npz``, or a ``.blend`` holding a camera.
     """
     video: Path
     out: Path

@@ -146,18 +146,18 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     scale_from : {"keyframes", "sequence"}
         Scale of the key poses: each keyframe's own maximum-likelihood scale (default), or the
         bound over every frame's 2D joints, median over 1 s (:func:`engine.lift.sequence_scale`).
-        Measured (with the earlier noise-discounted lift): "sequence" lowers sequence-aligned MPJPE on truth 2D + 2 px (300-frame
-        scene, lsq: 120 -> 102-115 mm, PA unchanged) but is much worse on the transfer
-        stage's 2D of the 120-frame small scene (PA 97 -> 128 mm): the transfer's errors are
-        not the white noise the discount assumes.
+        Measured (with the earlier noise-discounted lift): "sequence" lowers sequence-aligned
+        MPJPE on truth 2D + 2 px (300-frame scene, lsq: 120 -> 102-115 mm, PA unchanged) but
+        is much worse on the transfer stage's 2D of the 120-frame small scene (PA 97 -> 128
+        mm): the transfer's errors are not the white noise the discount assumes.
     lengths : {"annotation", "table", "footage"} or array_like of shape (L,), optional
         Relative limb lengths: the annotation's (the table where it gives none; the behaviour
         before this option), the anthropometric table, or estimated from ``joints_2d`` itself
         (:func:`engine.limb_lengths.estimate_from_2d`, blended with the table where evidence is
         thin).  Default: "annotation" if the annotation gives lengths, else "footage".
-        Measured (bench/reconstruct.py, earlier lift): 300-frame scene, truth 2D + 2 px, PA-MPJPE lsq table
-        76.4 -> footage 68.5 mm (paper 80.5 -> 67.8; truth lengths 66.0 / 60.3); but on the
-        transfer stage's 2D of the 120-frame small scene footage is worse (lsq 86.0 -> 91.6 mm).
+        Measured (bench/reconstruct.py --run on the bench runs, the transfer's 2D, lsq),
+        PA-MPJPE table / footage / the truth's lengths: cmu_006_02 71.5 / 54.5 / 49.5 mm,
+        cmu_002_07 89.7 / 82.1 / 76.0 mm.
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
 
