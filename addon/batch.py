@@ -14,35 +14,18 @@ run again reconstructs.  Exit codes: see :mod:`addon.pipeline` (0 ok, 1 internal
 from the annotations, 130 cancelled).
 
 Run as a script or with ``-m``, this file is not inside the ``keypose`` package, so it first
-loads the repository root as the package ``keypose`` (as Blender and ``tests/conftest.py``
-do) and hands over to ``keypose.addon.batch.main``; nothing in it uses a relative import at
+loads the repository root as the package ``keypose`` (:mod:`addon.package`, as Blender and
+``tests/conftest.py`` do) and hands over to ``keypose.addon.batch.main``; nothing in it uses a relative import at
 module level for that reason.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import sys
 import traceback
 from pathlib import Path
 
 import numpy as np
-
-PACKAGE = "keypose"
-
-
-def _load_package():
-    """Import the repository root as ``keypose`` and return ``keypose.addon.batch``."""
-    root = Path(__file__).resolve().parents[1]
-    if PACKAGE not in sys.modules:
-        spec = importlib.util.spec_from_file_location(PACKAGE, root / "__init__.py",
-                                                      submodule_search_locations=[str(root)])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[PACKAGE] = module
-        spec.loader.exec_module(module)
-    return importlib.import_module(f"{PACKAGE}.addon.batch")
-
 
 def _pipeline():
     from . import pipeline
@@ -368,4 +351,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_load_package().main())
+    # Under `blender -P` this is a plain script (no package, the checkout not on the path):
+    # the loader beside it is taken by its path.
+    import importlib.util
+    _spec = importlib.util.spec_from_file_location("_keypose_package", Path(__file__).with_name("package.py"))
+    _loader = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(_loader)
+    sys.exit(_loader.load("addon.batch").main())

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib
-import importlib.util
 import json
 import subprocess
 import sys
@@ -28,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGE = "keypose"
 DEFAULT_BVH = ROOT / "scenes" / "motion" / "cmu_002_07.bvh"
 DEFAULT_SCENE = ROOT / "out" / "demo-scene"
 # 300 frames of swordplay at 30 fps (10 s) at 640x360: long enough for repeated actions
@@ -36,16 +33,6 @@ DEFAULT_SCENE = ROOT / "out" / "demo-scene"
 DEFAULT_FRAMES = "0:300"
 DEFAULT_SIZE = "640x360"
 REQUEST_FILE = "demo-request.json"
-
-
-def _load_package():
-    if PACKAGE not in sys.modules:
-        spec = importlib.util.spec_from_file_location(PACKAGE, ROOT / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT)])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[PACKAGE] = module
-        spec.loader.exec_module(module)
-    return importlib.import_module(f"{PACKAGE}.addon.demo")
 
 
 def _sha1_files(paths) -> str:
@@ -141,4 +128,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_load_package().main())
+    from . import package   # run with -m from the repository root: `addon` is the package here
+    sys.exit(package.load("addon.demo").main())

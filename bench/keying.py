@@ -7,7 +7,6 @@ that carries ``link_quats`` as reconstruct() results do; then the extra time a r
 without them costs (the engine's link_quaternions, sequential over frames).
 """
 import argparse
-import importlib.util
 import sys
 import time
 from pathlib import Path
@@ -15,12 +14,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if "keypose" not in sys.modules:  # load the repo as the package Blender would see
-    spec = importlib.util.spec_from_file_location("keypose", ROOT / "__init__.py",
-                                                  submodule_search_locations=[str(ROOT)])
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["keypose"] = mod
-    spec.loader.exec_module(mod)
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+from addon import package  # noqa: E402
+
+package.load()  # the repo as the package Blender would see
 
 
 def motion(n: int, seed: int = 0) -> dict:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import importlib.util
 import inspect
 import io
 import os
@@ -64,14 +63,10 @@ FIGURES = (
 
 
 def _load_package():
-    if "keypose" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("keypose", ROOT / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT)])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["keypose"] = module
-        spec.loader.exec_module(module)
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
+    from addon import package
+    package.load()
 
 
 # ------------------------------------------------------------------------------ machine
