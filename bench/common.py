@@ -165,3 +165,24 @@ def markdown_table(rows, columns=None, digits: int = 3) -> str:
     out = [line([str(c) for c in columns]), "|" + "|".join("-" * (w + 2) for w in width) + "|"]
     out += [line(t) for t in text]
     return "\n".join(out)
+
+
+class LoopedFrames:
+    """A frame source repeating another ``times`` times (timing runs only: 1800 frames out of a
+    300-frame clip).  Its ``path`` is the source's plus ``#loopK``, so no cache takes it for
+    the clip itself."""
+
+    def __init__(self, source, times: int):
+        self.source, self.times = source, int(times)
+        self.path = Path(str(source.path) + f"#loop{times}")
+        self.size, self.fps, self.start = source.size, source.fps, 0
+
+    def __len__(self):
+        return len(self.source) * self.times
+
+    def read(self, i):
+        return self.source.read(int(i) % len(self.source))
+
+    def __iter__(self):
+        for i in range(len(self)):
+            yield i, self.read(i)

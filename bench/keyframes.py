@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from bench.common import LoopedFrames  # noqa: E402
 from engine import skeleton  # noqa: E402
 
 
@@ -101,25 +102,6 @@ def representativeness(joints_2d, feet_2d, keysets: dict, seed: int = 0) -> dict
                    "beats_random_expected": float(((total > key_total[:, None]) & others).sum() / others.sum()),
                    "median_px": float(np.median(key_total * d))}
     return out
-
-
-class LoopedFrames:
-    """A frame source repeating another ``times`` times (timing runs only)."""
-
-    def __init__(self, source, times: int):
-        self.source, self.times = source, int(times)
-        self.path = Path(str(source.path) + f"#loop{times}")
-        self.size, self.fps, self.start = source.size, source.fps, 0
-
-    def __len__(self):
-        return len(self.source) * self.times
-
-    def read(self, i):
-        return self.source.read(int(i) % len(self.source))
-
-    def __iter__(self):
-        for i in range(len(self)):
-            yield i, self.read(i)
 
 
 def _maxrss_mb() -> float:

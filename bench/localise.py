@@ -26,27 +26,10 @@ if str(ROOT) not in sys.path:
 
 from engine import localise as L  # noqa: E402
 from engine.annotate_sim import setup_marks  # noqa: E402
+from bench.common import LoopedFrames  # noqa: E402
 from engine.frames import open_frames  # noqa: E402
 
 DEFAULT_SCENE = ROOT / "out" / "scenes" / "cmu_002_07_300"
-
-
-class Looped:
-    """A frame source played ``times`` over (for timing long sequences only)."""
-
-    def __init__(self, src, times: int):
-        self.src, self.times = src, times
-        self.size, self.fps, self.path, self.start = src.size, src.fps, src.path, 0
-
-    def __len__(self):
-        return len(self.src) * self.times
-
-    def read(self, i):
-        return self.src.read(i % len(self.src))
-
-    def __iter__(self):
-        for i in range(len(self)):
-            yield i, self.read(i)
 
 
 def accuracy(loc, truth, n):
@@ -120,7 +103,7 @@ def run(scene=None, setup_frame: int = 0, loop: int = 1, log=print) -> dict:
         f" (wall {fig['ms/frame detect (wall)']:.2f}; {windowed}/{n} windowed)  track {fig['ms/frame track (cpu)']:.2f}")
 
     if loop > 1:
-        long = Looped(src, loop)
+        long = LoopedFrames(src, loop)
         t0, c0 = time.perf_counter(), time.process_time()
         L.localise(long, setup)
         t, c = time.perf_counter() - t0, time.process_time() - c0

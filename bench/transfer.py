@@ -25,6 +25,7 @@ import numpy as np
 
 from engine import annotate_sim, transfer as T
 from engine.edgels import body_transform, extract_edgels
+from bench.common import LoopedFrames
 from engine.frames import open_frames
 from engine.keyframes import select_keyframes
 from engine.regions import learn_regions
@@ -39,24 +40,6 @@ def truth_distance(joints_2d, head, feet, ids) -> np.ndarray:
     for a in range(len(body)):  # rows one at a time: O(N^2) memory only for D itself
         D[a] = np.linalg.norm(body[a][None] - body, axis=2).mean(axis=1)
     return D
-
-
-class Looped:
-    """A FrameSource repeated ``loops`` times (for timing 1800 frames out of 300)."""
-
-    def __init__(self, src, loops):
-        self.src, self.loops = src, loops
-        self.size, self.fps = src.size, src.fps
-
-    def __len__(self):
-        return len(self.src) * self.loops
-
-    def read(self, i):
-        return self.src.read(i % len(self.src))
-
-    def __iter__(self):
-        for i in range(len(self)):
-            yield i, self.read(i)
 
 
 def tile(kset, loops, n):
@@ -200,7 +183,7 @@ def bench(args, log=print) -> dict:
 
     if not args.no_timing:
         loops = args.loops
-        big = Looped(src, loops)
+        big = LoopedFrames(src, loops)
         Dbig = {p: np.tile(D[p], (loops, loops)) for p in D}
         t0, c0 = time.perf_counter(), time.process_time()
         T.transfer_arrays(big, np.tile(head, (loops, 1)), np.tile(feet, (loops, 1, 1)), np.tile(lost, loops),
