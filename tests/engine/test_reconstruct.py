@@ -6,10 +6,11 @@ from scipy.spatial.transform import Rotation
 from keypose.engine import Cancelled, EngineError
 from keypose.engine.annotations import Annotations
 from keypose.engine.keyframes import KeyframeSet
-from keypose.engine.lift import forward_kinematics, link_directions
+from keypose.engine.lift import link_directions
 from keypose.engine.reconstruct import reconstruct
 from keypose.engine.results import REST_DIRECTION, STATUS_NAMES, validate
 from keypose.engine.skeleton import J, L, LINKS, bone_lengths, default_limb_lengths
+from tests.engine import motion
 
 FPS = 25.0
 S = 150.0
@@ -17,21 +18,8 @@ CENTRE = np.array([320.0, 180.0])
 
 
 def smooth_motion(n, seed=0):
-    """A known smooth motion about a standing pose; one leg swings in the image plane so that
-    Taylor's s_min is the true scale whenever that shin is the most stretched link."""
-    rng = np.random.default_rng(seed)  # seed: any
-    t = np.arange(n)[:, None] / FPS
-    base = np.zeros((L, 3))
-    base[:, 1] = 1.0
-    base[[0, 1], 1] = -1.0
-    base[[2, 8], :] = [-1.0, 0.0, 0.0]
-    base[[5, 11], :] = [1.0, 0.0, 0.0]
-    d = np.empty((n, L, 3))
-    for k in range(L):
-        rv = rng.uniform(0.1, 0.5, 3) * np.sin(2 * np.pi * rng.uniform(0.2, 0.6, 3) * t + rng.uniform(0, 6, 3))
-        d[:, k] = Rotation.from_rotvec(rv).apply(base[k])
-    root = np.stack([0.3 * np.sin(0.5 * t[:, 0]), 0.02 * np.sin(6 * t[:, 0]), np.zeros(n)], -1)
-    return forward_kinematics(root, d, default_limb_lengths())
+    """A known smooth motion about a standing pose (< 0.6 Hz, swings up to 0.5 rad)."""
+    return motion.smooth_motion(n, seed, FPS, amplitude=(0.1, 0.5), hz=(0.2, 0.6))
 
 
 def project(joints):

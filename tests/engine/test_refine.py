@@ -7,25 +7,14 @@ from keypose.engine import EngineError
 from keypose.engine.lift import forward_kinematics, link_directions
 from keypose.engine.refine import detect_jumps, refine, smoothness_weight, solve_lsq, solve_paper
 from keypose.engine.skeleton import J, L, bone_lengths, default_limb_lengths
+from tests.engine import motion
 
 FPS = 25.0
 
 
 def smooth_motion(n, seed=0):
     """A known smooth 3D motion: every link swings about a standing pose (< 1 Hz)."""
-    rng = np.random.default_rng(seed)  # seed: any
-    t = np.arange(n)[:, None] / FPS
-    base = np.zeros((L, 3))
-    base[:, 1] = 1.0                                # limbs down...
-    base[[0, 1], 1] = -1.0                          # ...spine and head up
-    base[[2, 8], :] = [-1.0, 0.0, 0.0]              # right shoulder and hip out to the right
-    base[[5, 11], :] = [1.0, 0.0, 0.0]
-    d = np.empty((n, L, 3))
-    for k in range(L):
-        rv = rng.uniform(0.1, 0.6, 3) * np.sin(2 * np.pi * rng.uniform(0.2, 0.8, 3) * t + rng.uniform(0, 6, 3))
-        d[:, k] = Rotation.from_rotvec(rv).apply(base[k])
-    root = np.stack([0.3 * np.sin(0.5 * t[:, 0]), 0.02 * np.sin(6 * t[:, 0]), np.zeros(n)], -1)
-    return forward_kinematics(root, d, default_limb_lengths())
+    return motion.smooth_motion(n, seed, FPS)
 
 
 def perturbed(truth, amount, seed=1):
