@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--T", type=int, default=None, help="longest interpolated gap in frames (default: 10 at 25 fps, "
                                                        "scaled to the video's rate)")
     p.add_argument("--beta", type=float, default=None, help="same-pose distance threshold (default: from the data)")
+    p.add_argument("--shared-keyframes", action="store_true",
+                   help="choose one keyframe set for both body parts together: fewer frames to annotate, "
+                        "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
@@ -69,7 +72,7 @@ def settings_from_args(args):
     return pipeline.Settings(
         video=Path(args.video), out=Path(args.out),
         annotations=Path(args.annotations) if args.annotations else None,
-        alpha=args.alpha, T=args.T, beta=args.beta, solver=args.solver,
+        alpha=args.alpha, T=args.T, beta=args.beta, shared_keyframes=args.shared_keyframes, solver=args.solver,
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,

@@ -110,7 +110,7 @@ def analysis_inputs(context) -> dict:
     s = settings_of(context)
     tracks.clip_size(s.clip)
     return dict(video=str(tracks.video_path(s.clip)), setup=_setup_or_error(s.clip, s),
-                cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha,
+                cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha, shared=s.shared_keyframes,
                 T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta,
                 fps=tracks.clip_fps(s.clip, context.scene))
 
@@ -234,12 +234,13 @@ def apply_analysis(context, analysis) -> None:
     s = settings_of(context)
     upper = set(int(f) for f in analysis.upper.frames)
     lower = set(int(f) for f in analysis.lower.frames)
+    chose = analysis.keyframe_parts()
     annotated = set(tracks.annotated_frames(s.clip))
     old = {it.frame: (tuple(it.depth)) for it in s.keyframes}
     s.keyframes.clear()
     for frame in sorted(upper | lower | annotated):
         it = tracks.ensure_keyframe_item(s, frame)
-        it.upper, it.lower = frame in upper, frame in lower
+        it.upper, it.lower = ("upper" in chose.get(frame, ()), "lower" in chose.get(frame, ()))
         it.kept = frame not in upper | lower
         if frame in old:
             it.depth = old[frame]

@@ -70,6 +70,7 @@ class KEYPOSE_PT_analyse(_ClipPanel, bpy.types.Panel):
         s = context.scene.keypose
         col = self.layout.column()
         col.prop(s, "alpha")
+        col.prop(s, "shared_keyframes")
         row = col.row(align=True)
         row.prop(s, "use_auto_T", text="Auto T" + (f" ({s.T_default})" if s.T_default else ""))
         sub = row.row(align=True)

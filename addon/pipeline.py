@@ -82,6 +82,7 @@ class Settings:
     alpha: float = 0.95
     T: Optional[int] = None
     beta: Optional[float] = None
+    shared_keyframes: bool = False
     solver: str = "lsq"
     reference_camera: Optional[Path] = None
     reference_video: Optional[Path] = None
@@ -300,11 +301,7 @@ def describe_incomplete(ann: annotations_io.Annotations, frames, offset: int = 0
 
 def keyframe_parts(analysis) -> dict:
     """Local keyframe -> list of the parts ("upper", "lower") that chose it."""
-    parts = {}
-    for part in ("upper", "lower"):
-        for f in np.asarray(getattr(analysis, part).frames):
-            parts.setdefault(int(f), []).append(part)
-    return dict(sorted(parts.items()))
+    return dict(sorted(analysis.keyframe_parts().items()))
 
 
 def template(source, base: Optional[annotations_io.Annotations], setup_frame: int,
@@ -426,7 +423,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     cache = settings.out / "cache"
     try:
         analysis = timed("analyse", analyse, source, setup, cache_dir=cache, alpha=settings.alpha, T=settings.T,
-                         beta=settings.beta, progress=progress)
+                         beta=settings.beta, shared=settings.shared_keyframes, progress=progress)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
     for warning in getattr(analysis, "warnings", None) or []:
@@ -434,7 +431,8 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     parts = keyframe_parts(analysis)
     needed = np.array(sorted(parts), np.int64)
     outcome.headline.update(frames=len(source), keyframes=len(needed),
-                            keyframes_upper=len(analysis.upper.frames), keyframes_lower=len(analysis.lower.frames))
+                            keyframes_upper=len(analysis.upper.own_frames),
+                            keyframes_lower=len(analysis.lower.own_frames))
     sheet_path = settings.out / "keyframes.png"
     timed("report", write_keyframe_sheet, source, analysis, parts, sheet_path)
     outcome.paths["keyframes"] = sheet_path
@@ -612,7 +610,9 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline["wall time"] = f"{h.get('wall_time_s', 0):.1f} s  (" + ", ".join(
         f"{k} {v:.1f}" for k, v in outcome.timings.items() if k != "total") + ")"
     headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
-                           f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, solver {settings.solver}")
+                           f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, "
+                           f"{'one keyframe set for both parts' if settings.shared_keyframes else 'keyframes per part'}, "
+                           f"solver {settings.solver}")
     for name, p in sorted(outcome.paths.items()):
         headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]

@@ -37,6 +37,9 @@ class KEYPOSE_PG_settings(bpy.types.PropertyGroup):
     setup_frame: IntProperty(name="Set-up frame", min=0, description="0-based frame of the set-up marks")
     alpha: FloatProperty(name="alpha", default=0.95, min=0.01, max=1.0,
                          description="Share of frames the keyframes must represent well")
+    shared_keyframes: BoolProperty(name="Shared keyframes", default=False,
+                                   description="Choose one keyframe set for both body parts together: fewer frames "
+                                               "to annotate, fewer key poses")
     use_auto_T: BoolProperty(name="Auto T", default=True, description="T from the frame rate (data default)")
     T: IntProperty(name="T", default=10, min=1, description="Longest run of badly represented frames to interpolate")
     use_auto_beta: BoolProperty(name="Auto beta", default=True,

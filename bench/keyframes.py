@@ -11,6 +11,8 @@ Quality (on the scene as it is):
       head and feet) closer than that of a random frame?  Share of frames, one seeded draw,
       and the exact expectation over all frames; median joint distance frame vs keyframe, px.
   (b) share of frames to annotate: |upper u lower keyframes| / N.
+  Both with each part's own selection pooled (the default) and, as ``shared_*``, with one
+  selection for both parts (``analyse(..., shared=True)``).
 Speed (``--loop k``: the scene's frames looped k times, for timing only): per-frame feature
 ms, the two N x N matrices in seconds (and at N/4, N/2 for the growth), keyframe selection,
 end-to-end analyse, peak memory (max RSS).
@@ -155,6 +157,15 @@ def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> 
     fig.update({"beats_random": r["beats_random"], "beats_random_expected": r["beats_random_expected"],
                 "median_px": r["median_px"], "annotated_share": a.annotation_share(),
                 "flagged": len(a.flagged())})
+    # The other selection mode, on the same features: one keyframe set for both parts.
+    with tempfile.TemporaryDirectory() as tmp:
+        s = analyse(src, setup, cache_dir=tmp, alpha=alpha, shared=True,
+                    localisation=truth_loc if localise == "truth" else None, pictures=False)
+    r = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": s.upper, "lower": s.lower})["both"]
+    log(f"shared keyframes: {len(s.keyframe_frames())} frames = {s.annotation_share():.2%}, "
+        f"beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%})")
+    fig.update({"shared_K": len(s.keyframe_frames()), "shared_annotated_share": s.annotation_share(),
+                "shared_beats_random": r["beats_random"], "shared_beats_random_expected": r["beats_random_expected"]})
     return fig
 
 

@@ -4,7 +4,9 @@
 (:func:`engine.regions.learn_regions`), extracts every frame's directed edge elements
 (:func:`engine.edgels.extract_edgels`), computes the distance matrices
 (:func:`engine.distance.distance_matrices`), selects the upper- and lower-body keyframes
-(:func:`engine.keyframes.select_keyframes`) and draws the pictures (:mod:`engine.pictures`).
+(:func:`engine.keyframes.select_keyframes`), lets each part draw on both parts' keyframes
+(:func:`engine.keyframes.pool_keyframes`; or, with ``shared=True``, selects one set for both
+parts together) and draws the pictures (:mod:`engine.pictures`).
 
 Everything is cached in ``cache_dir`` (default ``<video>.keypose-cache/`` beside the video),
 keyed by a hash of the inputs (the video files' names, sizes and times, the set-up, a given
@@ -34,7 +36,8 @@ from . import EngineError
 from .distance import PARTS, combine, directed_sums, smooth
 from .edgels import EdgelSet, Edgels, extract_edgels
 from .fileio import atomic_write_json
-from .keyframes import KeyframeSet, choose_beta, from_arrays as keyset_from_arrays, scaled_T, select_keyframes
+from .keyframes import (KeyframeSet, choose_beta, from_arrays as keyset_from_arrays, pool_keyframes, scaled_T,
+                        select_keyframes, select_shared_keyframes)
 from .progress import report, scaled
 from .regions import RegionModel, from_arrays as regions_from_arrays, learn_regions, subject_box
 
@@ -65,7 +68,8 @@ class Analysis:
     flags : ndarray of shape (N,), uint8
         Bit mask over :data:`FLAG_NAMES`; 0 = measured.
     pictures : dict
-        Name -> PNG path (``matrix_upper``, ``occurrence_upper``, ``keyframes_upper``, ...).
+        Name -> PNG path (``matrix_upper``, ``occurrence_upper``, ..., ``keyframes_both`` or
+        ``keyframes_upper`` and ``keyframes_lower``).
     warnings : list of str
     regions : RegionModel
     edgels : EdgelSet
@@ -105,8 +109,8 @@ class Analysis:
         return np.union1d(self.upper.frames, self.lower.frames).astype(np.int64)
 
     def keyframe_parts(self) -> dict:
-        """Frame -> list of the parts (``"upper"``, ``"lower"``) that chose it."""
-        return {int(f): [p for p in PARTS if f in self.keyframes(p).frames] for f in self.keyframe_frames()}
+        """Frame -> list of the parts (``"upper"``, ``"lower"``) whose own selection chose it."""
+        return {int(f): [p for p in PARTS if f in self.keyframes(p).own_frames] for f in self.keyframe_frames()}
 
     def flagged(self) -> dict:
         """Frame -> list of reasons, for every flagged frame."""
@@ -226,7 +230,7 @@ def _localisation_load(arrays):
 # the stage
 
 def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, beta=None, progress=None,
-            localisation=None, pictures: bool = True, fps=None) -> Analysis:
+            localisation=None, pictures: bool = True, fps=None, shared: bool = False) -> Analysis:
     """Localise, extract features, compute the distance matrices and select keyframes.
 
     Parameters
@@ -253,6 +257,11 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     fps : float, optional
         Frame rate when ``video`` is a path, overriding its metadata (a folder of images has
         none: :func:`engine.frames.open_frames`); it sets the default T.
+    shared : bool
+        False (default): each part selects its own keyframes, as the paper, and every part then
+        draws on all of them (:func:`engine.keyframes.pool_keyframes`).  True: one selection
+        for both parts together (:func:`engine.keyframes.select_shared_keyframes`): fewer
+        frames to annotate, fewer key poses (BENCHMARKS.md, "Keyframes shared by both parts").
 
     Returns
     -------
@@ -278,7 +287,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     fkey = _hash("features", _code_version(), _video_identity(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
-                 bool(pictures))
+                 bool(pictures), bool(shared))
 
     hit = load_analysis(cache, akey)
     if hit is not None:
@@ -297,21 +306,26 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
 
     prog = scaled(progress, 0.9, 1.0)
     valid = flags == 0
-    matrices, betas, keysets = {}, {}, {}
-    for p, part in enumerate(PARTS):
-        C = mats[part]["C"]
+    matrices, betas = {}, {}
+    for part in PARTS:
+        C = np.asarray(mats[part]["C"])
         b = beta.get(part) if isinstance(beta, dict) else beta
-        b = choose_beta(np.asarray(C), fps=fps) if b is None else float(b)
-        D = smooth(np.asarray(C), b)
-        ks = select_keyframes(D, alpha=alpha, T=T, beta=b, valid=valid)
-        covered = int(ks.covered.sum())
+        betas[part] = choose_beta(C, fps=fps) if b is None else float(b)
+        matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
+    report(prog, 1, 3, "keyframes")
+    D = {part: matrices[part]["D"] for part in PARTS}
+    C = {part: mats[part]["C"] for part in PARTS}
+    if shared:
+        keysets = select_shared_keyframes(D, alpha=alpha, T=T, beta=betas, valid=valid, assign_by=C)
+    else:
+        keysets = pool_keyframes({part: select_keyframes(D[part], alpha=alpha, T=T, beta=betas[part], valid=valid)
+                                  for part in PARTS}, D, assign_by=C, valid=valid)
+    for part in PARTS:
+        covered = int(keysets[part].covered.sum())
         if covered < np.ceil(alpha * N - 1e-9):
             warnings.append(f"{part} body: only {covered} of {N} frames can be represented or interpolated "
                             f"({covered / N:.1%} < alpha = {alpha:.0%}) because of flagged frames")
-        matrices[part] = dict(mats[part], D=D)
-        betas[part] = b
-        keysets[part] = ks
-        report(prog, p + 1, 3, "keyframes")
+    report(prog, 2, 3, "keyframes")
     result = Analysis(n_frames=N, fps=fps, size=tuple(source.size), localisation=loc, upper=keysets["upper"],
                       lower=keysets["lower"], matrices=matrices, beta=betas, flags=flags, warnings=warnings,
                       regions=regions, edgels=es, cache_dir=cache, key=akey, features_key=fkey)
@@ -386,7 +400,7 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
 # pictures
 
 def draw_pictures(result: Analysis, source, folder: Path) -> dict:
-    """Matrix image, occurrence graph and contact sheet per part; name -> path."""
+    """Matrix image and occurrence graph per part, contact sheet(s) of the keyframes; name -> path."""
     from . import pictures as pics
 
     folder = Path(folder)
@@ -400,8 +414,12 @@ def draw_pictures(result: Analysis, source, folder: Path) -> dict:
         pics.matrix_image(D, ks.frames, out[f"matrix_{part}"])
         out[f"occurrence_{part}"] = folder / f"occurrence_{part}.png"
         pics.occurrence_graph(ks, D, out[f"occurrence_{part}"])
+    # One contact sheet when the parts share their keyframes, else one per part.
+    same = np.array_equal(result.upper.frames, result.lower.frames)
+    for part in ("both",) if same else PARTS:
+        frames = result.upper.frames if same else result.keyframes(part).frames
         out[f"keyframes_{part}"] = folder / f"keyframes_{part}.png"
-        pics.contact_sheet(source, ks.frames, np.asarray(loc.head), np.asarray(loc.feet), out[f"keyframes_{part}"])
+        pics.contact_sheet(source, frames, np.asarray(loc.head), np.asarray(loc.feet), out[f"keyframes_{part}"])
     return {k: str(v) for k, v in out.items()}
 
 

@@ -12,6 +12,12 @@ stretch of ``e`` frames at either end then costs about ``e**2``, the same as an 
 ``e`` frames in the middle, so the greedy neither neglects nor over-weights the ends; with no
 keyframes ``C_K = N (N + 1)``, the largest it can be.  The virtual frames count only in the cost,
 never in J (criterion (1) is the paper's, unchanged).
+
+Beyond the paper, :func:`select_shared_keyframes` picks one set of frames for the upper and the
+lower body together: every annotated frame has all its joints marked, so the frames, not the
+part-keyframes, are what the person pays for.  Each frame's keyframe is then the closest by C,
+the direct edge-element distance that the joint transfer relies on, rather than by its
+neighbourhood average D (which stays the selection's "same pose" test, as in the paper).
 """
 from __future__ import annotations
 
@@ -52,6 +58,9 @@ class KeyframeSet:
         Required share of W u J.
     order : ndarray of shape (K,), int
         Keyframe indices in the order the greedy picked them (first = most useful).
+    chosen : ndarray of shape (K,), bool
+        Which of ``frames`` this part's own selection chose (all, unless pooled with another
+        part's by :func:`pool_keyframes`); None means all.
     """
     frames: np.ndarray
     assign: np.ndarray
@@ -62,6 +71,12 @@ class KeyframeSet:
     T: int = REFERENCE_T
     alpha: float = 0.95
     order: np.ndarray = None
+    chosen: np.ndarray = None
+
+    @property
+    def own_frames(self) -> np.ndarray:
+        """(K_own,) int: the keyframes this part's own selection chose."""
+        return self.frames if self.chosen is None else self.frames[np.asarray(self.chosen, bool)]
 
     @property
     def covered(self) -> np.ndarray:
@@ -77,6 +92,7 @@ class KeyframeSet:
         return {f"{prefix}frames": self.frames, f"{prefix}assign": self.assign,
                 f"{prefix}well": self.well, f"{prefix}interp": self.interp,
                 f"{prefix}order": self.order,
+                f"{prefix}chosen": np.ones(len(self.frames), bool) if self.chosen is None else self.chosen,
                 f"{prefix}scalars": np.array([self.beta, self.cost, self.T, self.alpha], np.float64)}
 
 
@@ -88,7 +104,8 @@ def from_arrays(arrays, prefix: str = "") -> KeyframeSet:
                        well=np.asarray(arrays[f"{prefix}well"], bool),
                        interp=np.asarray(arrays[f"{prefix}interp"], bool),
                        beta=beta, cost=cost, T=int(T), alpha=alpha,
-                       order=np.asarray(arrays[f"{prefix}order"], np.int64))
+                       order=np.asarray(arrays[f"{prefix}order"], np.int64),
+                       chosen=np.asarray(arrays[f"{prefix}chosen"], bool) if f"{prefix}chosen" in arrays else None)
 
 
 def scaled_T(fps=None, T=None) -> int:
@@ -253,8 +270,8 @@ def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
 
 
 def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=None,
-                     valid=None, progress=None) -> KeyframeSet:
-    """Greedy keyframe selection of equations (1)-(4).
+                     valid=None, progress=None, assign_by=None) -> KeyframeSet:
+    """Greedy keyframe selection of equations (1)-(4), for one body part (the paper exactly).
 
     Parameters
     ----------
@@ -276,6 +293,9 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
         frame is well-represented (check ``covered.sum()`` against ``alpha * N``).
     progress : callable, optional
         ``progress(done, total, label)`` per keyframe added (total = frames to cover).
+    assign_by : ndarray of shape (N, N), optional
+        The matrix each frame's closest keyframe is taken by (:func:`assign_keyframes`);
+        default ``D``.
 
     Returns
     -------
@@ -289,16 +309,58 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     A keyframe always well-represents itself, so every step grows W and the loop ends after at
     most N steps.
     """
+    sets = select_shared_keyframes({"part": D}, alpha=alpha, T=T, beta=None if beta is None else {"part": beta},
+                                   fps=fps, valid=valid, progress=progress,
+                                   assign_by=None if assign_by is None else {"part": assign_by})
+    return sets["part"]
+
+
+def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps=None, valid=None,
+                            progress=None, assign_by=None) -> dict:
+    """One set of keyframes that serves several body parts at once.
+
+    A person annotating a keyframe marks all its joints (paper section 5), so a frame chosen
+    for one part is a keyframe of the others at no extra cost: what costs is frames.  The
+    greedy of equations (2)-(4) therefore runs over the parts together: each step adds the
+    frame that minimises the sum of ``C_K`` over the parts that do not yet meet equation (1),
+    each part with its own D and beta, until every part does.  With one part this is
+    :func:`select_keyframes`, step for step.
+
+    Parameters
+    ----------
+    D : dict of str -> ndarray of shape (N, N)
+        Each part's pose distance matrix.
+    alpha, T, fps, valid, progress
+        As in :func:`select_keyframes` (progress counts the least-covered part).
+    beta : dict of str -> float, optional
+        Each part's threshold; a missing part gets :func:`choose_beta` on its D.
+    assign_by : dict of str -> ndarray of shape (N, N), optional
+        Per part, the matrix each frame's closest keyframe is taken by; default its D.
+
+    Returns
+    -------
+    dict of str -> KeyframeSet
+        Per part, the same ``frames`` and ``order``; its own ``assign``, ``well``, ``interp``,
+        ``beta`` and ``cost``.
+    """
     from .progress import report
 
-    D = _check_square(D, "D")
-    n = D.shape[0]
+    parts = list(D)
+    if not parts:
+        raise EngineError("no distance matrix given: no keyframes")
+    mats = {p: _check_square(D[p], f"D ({p})") for p in parts}
+    n = mats[parts[0]].shape[0]
+    if any(m.shape[0] != n for m in mats.values()):
+        raise EngineError(f"the parts' distance matrices differ in size: "
+                          f"{', '.join(f'{p} {m.shape}' for p, m in mats.items())}")
     if not (0.0 < float(alpha) <= 1.0):
         raise EngineError(f"alpha must be in (0, 1], got {alpha}")
     T = scaled_T(fps, T)
-    beta = choose_beta(D, fps=fps) if beta is None else float(beta)
-    if not np.isfinite(beta) or beta <= 0:
-        raise EngineError(f"beta must be a positive number, got {beta}")
+    beta = dict(beta or {})
+    betas = {p: choose_beta(mats[p], fps=fps) if beta.get(p) is None else float(beta[p]) for p in parts}
+    for p, b in betas.items():
+        if not np.isfinite(b) or b <= 0:
+            raise EngineError(f"beta ({p}) must be a positive number, got {b}")
     need = int(np.ceil(alpha * n - 1e-9))
     valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
     if not valid.any():
@@ -308,32 +370,111 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     barred = ~valid
 
     # Who each candidate would well-represent: sparse rows of D < beta (valid frames, itself).
-    rows, cols = _neighbours(D, beta, valid)
-    W = np.zeros(n, bool)
+    near = {p: _neighbours(mats[p], betas[p], valid) for p in parts}
+    W = {p: np.zeros(n, bool) for p in parts}
+    cost = {p: _gap_cost(W[p]) for p in parts}
     chosen: list[int] = []
-    cost = _gap_cost(W)
     while True:
-        covered = int((W | _interpolatable(W, T)).sum())
-        report(progress, min(covered, need), need, "keyframes")
-        if covered >= need:
+        covered = {p: int((W[p] | _interpolatable(W[p], T)).sum()) for p in parts}
+        report(progress, min(min(covered.values()), need), need, "keyframes")
+        short = [p for p in parts if covered[p] < need]
+        if not short:
             break
-        c = _candidate_costs(rows, cols, W, n, cost)
-        c[chosen] = np.iinfo(np.int64).max
-        c[barred] = np.iinfo(np.int64).max
-        best_k = int(np.argmin(c))
+        c = {p: _candidate_costs(*near[p], W[p], n, cost[p]) for p in parts}
+        total = np.sum([c[p] for p in short], axis=0, dtype=np.int64)
+        total[chosen] = np.iinfo(np.int64).max
+        total[barred] = np.iinfo(np.int64).max
+        best_k = int(np.argmin(total))
         chosen.append(best_k)
-        W[cols[rows == best_k]] = True
-        cost = int(c[best_k])
+        for p in parts:
+            rows, cols = near[p]
+            W[p][cols[rows == best_k]] = True
+            cost[p] = int(c[p][best_k])
 
     frames = np.array(sorted(chosen), dtype=np.int64)
-    assign = np.argmin(D[frames], axis=0).astype(np.int64)
-    if barred.any():
-        # D says nothing about an unmeasured frame: it takes the keyframe of the nearest measured one.
-        prev, nxt = _prev_next(valid[None])
+    order = np.array(chosen, dtype=np.int64)
+    by = dict(assign_by or {})
+    return {p: KeyframeSet(frames=frames.copy(), assign=assign_keyframes(by.get(p, mats[p]), frames, valid),
+                           well=W[p].copy(), interp=_interpolatable(W[p], T), beta=betas[p],
+                           cost=float(cost[p]), T=T, alpha=float(alpha), order=order.copy())
+            for p in parts}
+
+
+def pool_keyframes(sets: dict, D: dict, assign_by=None, valid=None) -> dict:
+    """Every part's keyframes become every part's: each part draws on the union of the frames.
+
+    An annotated frame has all its joints marked, so a frame chosen for the upper body is a
+    lower-body keyframe too, at no extra cost to the person.
+
+    Parameters
+    ----------
+    sets : dict of str -> KeyframeSet
+        Each part's own selection (:func:`select_keyframes`).
+    D : dict of str -> ndarray of shape (N, N)
+        Each part's matrix the selection used (W is recomputed with its beta).
+    assign_by : dict of str -> ndarray of shape (N, N), optional
+        Per part, the matrix frames are assigned by (:func:`assign_keyframes`); default its D.
+    valid : ndarray of shape (N,), bool, optional
+        Measured frames.
+
+    Returns
+    -------
+    dict of str -> KeyframeSet
+        Per part: ``frames`` the union, ``chosen`` its own among them, ``order`` its own picks
+        then the others' in theirs, ``assign``, ``well``, ``interp`` and ``cost`` over the
+        union; ``beta``, ``T``, ``alpha`` kept.
+    """
+    frames = np.unique(np.concatenate([np.asarray(ks.frames, np.int64) for ks in sets.values()]))
+    by = dict(assign_by or {})
+    out = {}
+    for p, ks in sets.items():
+        n = ks.n_frames
+        ok = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+        W = np.zeros(n, bool)
+        for start in range(0, frames.size, max(1, _CHUNK_ELEMENTS // n)):
+            W |= (np.asarray(D[p][frames[start:start + max(1, _CHUNK_ELEMENTS // n)]]) < ks.beta).any(axis=0)
+        W &= ok
+        W[frames] = True
+        own = list(np.asarray(ks.order if ks.order is not None else ks.frames, np.int64))
+        rest = [int(f) for q, other in sets.items() if q != p
+                for f in (other.order if other.order is not None else other.frames) if int(f) not in own]
+        order = list(dict.fromkeys(own + rest))
+        out[p] = KeyframeSet(frames=frames.copy(), assign=assign_keyframes(by.get(p, D[p]), frames, ok),
+                             well=W, interp=_interpolatable(W, ks.T), beta=ks.beta, cost=float(_gap_cost(W)),
+                             T=ks.T, alpha=ks.alpha, order=np.array(order, np.int64),
+                             chosen=np.isin(frames, ks.own_frames))
+    return out
+
+
+def assign_keyframes(M: np.ndarray, frames, valid=None) -> np.ndarray:
+    """Each frame's closest keyframe (section 4.4).
+
+    Parameters
+    ----------
+    M : ndarray of shape (N, N)
+        Distance matrix, ``M(k, i)`` = distance of frame i from keyframe k.
+    frames : ndarray of shape (K,), int
+        Keyframes, K >= 1.
+    valid : ndarray of shape (N,), bool, optional
+        Measured frames.  M says nothing about the others: each takes the keyframe of the
+        nearest measured frame in time (the earlier one on a tie).
+
+    Returns
+    -------
+    ndarray of shape (N,), int
+        Index into ``frames``.
+    """
+    frames = np.asarray(frames, np.int64)
+    if frames.size == 0:
+        raise EngineError("no keyframes to assign frames to")
+    M = np.asarray(M)
+    n = M.shape[1]
+    assign = np.argmin(np.asarray(M[frames]), axis=0).astype(np.int64)
+    barred = np.zeros(n, bool) if valid is None else ~np.asarray(valid, bool).reshape(n)
+    if barred.any() and not barred.all():
+        prev, nxt = _prev_next((~barred)[None])
         prev, nxt = prev[0], nxt[0]
         idx = np.arange(n)
-        near = np.where((prev >= 0) & ((nxt >= n) | (idx - prev <= nxt - idx)), prev, nxt)
-        assign[barred] = assign[near[barred]]
-    return KeyframeSet(frames=frames, assign=assign, well=W.copy(), interp=_interpolatable(W, T),
-                       beta=beta, cost=float(cost), T=T, alpha=float(alpha),
-                       order=np.array(chosen, dtype=np.int64))
+        nearest = np.where((prev >= 0) & ((nxt >= n) | (idx - prev <= nxt - idx)), prev, nxt)
+        assign[barred] = assign[nearest[barred]]
+    return assign

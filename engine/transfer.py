@@ -20,7 +20,7 @@ keyframe assigned to it and its lower-body joints from the lower-body one.  For 
    of transfer and refinement (:func:`joint_confidence`).
 
 Beyond the paper, :func:`transfer` also transfers each part from the next nearest keyframe in
-the part's distance matrix D (:data:`KEYFRAMES_PER_FRAME`, :func:`candidate_keyframes`) and
+the part's distance matrix C, the one frames are assigned by (:data:`KEYFRAMES_PER_FRAME`, :func:`candidate_keyframes`) and
 averages it in with weight ``exp(-(d - d_assigned) / beta)``: the click errors of two similar
 keyframes are independent, so the mean halves their variance, which matters most for joints
 nobody can see (marked by guess).  ``keyframes_per_frame=1`` is the paper exactly.
@@ -84,7 +84,7 @@ MIN_HEIGHT_PX = 8.0
 """Below this head-to-feet height the subject cannot be transferred (a lost frame)."""
 
 KEYFRAMES_PER_FRAME = 2
-"""Keyframes combined per frame and body part: the assigned one and the next nearest in D.
+"""Keyframes combined per frame and body part: the assigned one and the next nearest in C.
 1 is the paper's method exactly; more average out the annotation errors of similar keyframes."""
 PRIOR_MIN = 0.05
 """A further keyframe whose prior weight ``exp(-(d - d_assigned) / beta)`` is below this is skipped."""
@@ -1011,7 +1011,7 @@ def transfer(source, analysis, annotations, progress=None, method: str = "full",
     keyframes_per_frame : int
         Each body part is transferred from the keyframe assigned to the frame and, beyond the
         paper, from up to ``keyframes_per_frame - 1`` further keyframes nearest in the part's
-        D, combined with weights ``exp(-(d - d_assigned) / beta)``
+        C, combined with weights ``exp(-(d - d_assigned) / beta)``
         (:func:`candidate_keyframes`, :func:`transfer_frame`); 1 = the paper exactly.
 
     Returns
@@ -1031,7 +1031,9 @@ def transfer(source, analysis, annotations, progress=None, method: str = "full",
         the keyframes is annotated (the message lists them).
     """
     head, feet, missing, edgels_of = _from_analysis(analysis, source)
-    distances = {p: analysis.matrices[p]["D"] for p in ("upper", "lower")}
+    # C, not D: frames are assigned their keyframes by C (engine.keyframes), the direct
+    # edge-element distance that the transfer itself relies on.
+    distances = {p: analysis.matrices[p]["C"] for p in ("upper", "lower")}
     return transfer_arrays(source, head, feet, missing, analysis.upper, analysis.lower, annotations,
                            edgels_of, method=method, progress=progress, distances=distances,
                            keyframes_per_frame=keyframes_per_frame)
@@ -1041,7 +1043,7 @@ def propose(frame: int, source, analysis, annotations):
     """Joints for a new keyframe, transferred from the most similar annotated keyframe.
 
     The upper-body joints come from the annotated keyframe nearest to ``frame`` in the
-    upper-body distance matrix D, the lower-body joints from the nearest in the lower-body D;
+    upper-body distance matrix C, the lower-body joints from the nearest in the lower-body C;
     the transfer is the one of :func:`transfer`.
 
     Parameters
@@ -1068,5 +1070,5 @@ def propose(frame: int, source, analysis, annotations):
     if 0 <= frame < len(source) and missing[frame]:
         reasons = ", ".join(analysis.flagged().get(frame, ["flagged"]))
         raise EngineError(f"frame {frame}: cannot propose joints ({reasons.replace('_', ' ')}); mark them by hand")
-    return propose_arrays(frame, source, head, feet, analysis.matrices["upper"]["D"],
-                          analysis.matrices["lower"]["D"], annotations, edgels_of)
+    return propose_arrays(frame, source, head, feet, analysis.matrices["upper"]["C"],
+                          analysis.matrices["lower"]["C"], annotations, edgels_of)

@@ -65,10 +65,22 @@ def test_keyframes_of_repeated_poses(video, tmp_path):
     # Both arm poses have an upper keyframe, and each frame is assigned one of its own pose.
     assert set(POSES[up.frames]) == {0, 1}
     np.testing.assert_array_equal(POSES[up.frames[up.assign]], POSES)
-    # Legs never move: one or two lower keyframes represent everything.
-    assert len(a.lower.frames) <= 2 and a.lower.covered.mean() >= 0.95
+    # Legs never move: one or two lower keyframes of its own represent everything.
+    assert len(a.lower.own_frames) <= 2 and a.lower.covered.mean() >= 0.95
     assert up.covered.mean() >= 0.95
-    np.testing.assert_array_equal(a.keyframe_frames(), np.union1d(up.frames, a.lower.frames))
+    # Each part draws on every keyframe: the frames to annotate are the union of the own ones.
+    union = np.union1d(up.own_frames, a.lower.own_frames)
+    for ks in (up, a.lower):
+        np.testing.assert_array_equal(ks.frames, union)
+    np.testing.assert_array_equal(a.keyframe_frames(), union)
+    assert a.keyframe_parts() == {int(f): [p for p, ks in (("upper", up), ("lower", a.lower)) if f in ks.own_frames]
+                                  for f in union}
+    # One selection for both parts needs no more frames, and each part still meets alpha.
+    s = analyse(src, SETUP, cache_dir=tmp_path / "cache", localisation=still_localisation(60), shared=True,
+                pictures=False)
+    assert len(s.keyframe_frames()) <= len(union)
+    assert set(POSES[s.upper.frames]) == {0, 1}
+    assert s.upper.covered.mean() >= 0.95 and s.lower.covered.mean() >= 0.95
     for part in ("upper", "lower"):
         for m in "ABCD":
             M = np.asarray(a.matrices[part][m])

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from keypose.engine import EngineError
-from keypose.engine.keyframes import choose_beta, from_arrays, scaled_T, select_keyframes
+from keypose.engine.keyframes import (assign_keyframes, choose_beta, from_arrays, pool_keyframes, scaled_T,
+                                      select_keyframes, select_shared_keyframes)
 
 
 def block_matrix(labels):
@@ -165,3 +166,80 @@ def test_beta_floor_admits_noise_of_a_still_subject():
     assert beta == pytest.approx(np.percentile(np.diagonal(C, 1), 90))
     ks = select_keyframes(C, beta=beta, T=10)
     assert len(ks.frames) <= 2  # one pose: one keyframe (two at most, from the noise)
+
+
+def test_shared_keyframes_serve_both_parts_with_fewer_frames():
+    # Upper body: pose A for frames 0-49, B for 50-99.  Lower body: pose a on 0-24 and 50-74,
+    # b on 25-49 and 75-99.  Two frames, one in A-a and one in B-b (or A-b and B-a), stand for
+    # both parts; chosen apart, the parts need two frames each and share at most one.
+    upper = block_matrix(["A"] * 50 + ["B"] * 50)
+    lower = block_matrix((["a"] * 25 + ["b"] * 25) * 2)
+    D = {"upper": upper, "lower": lower}
+    beta = {"upper": 0.5, "lower": 0.5}
+    sets = select_shared_keyframes(D, alpha=1.0, T=3, beta=beta)
+    frames = sets["upper"].frames
+    assert len(frames) == 2
+    np.testing.assert_array_equal(sets["lower"].frames, frames)
+    pairs = {(up, lo) for up, lo in zip(["A" if f < 50 else "B" for f in frames], ["a" if f % 50 < 25 else "b" for f in frames])}
+    assert {p[0] for p in pairs} == {"A", "B"} and {p[1] for p in pairs} == {"a", "b"}
+    for part, ks in sets.items():
+        assert ks.well.all(), part
+        # Each frame's keyframe shows its own pose in that part.
+        np.testing.assert_array_equal(D[part][ks.frames[ks.assign], np.arange(100)], 0)
+    apart = [select_keyframes(D[p], alpha=1.0, T=3, beta=0.5) for p in D]
+    assert len(np.union1d(apart[0].frames, apart[1].frames)) > len(frames)
+
+
+def test_shared_selection_of_one_part_is_the_papers():
+    rng = np.random.default_rng(5)  # any seed: the two must agree step for step
+    pose = np.cumsum(rng.normal(0, 0.15, 60))
+    D = np.abs(pose[:, None] - pose[None, :]).astype(np.float32)
+    one = select_keyframes(D, alpha=0.9, T=4, beta=0.2)
+    shared = select_shared_keyframes({"upper": D}, alpha=0.9, T=4, beta={"upper": 0.2})["upper"]
+    for name in ("frames", "order", "assign", "well", "interp"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(one, name))
+    assert (shared.cost, shared.beta) == (one.cost, one.beta)
+
+
+def test_frames_are_assigned_by_the_given_matrix():
+    # Selection by D, assignment by another matrix M: each frame takes the keyframe nearest in M.
+    D = block_matrix(list("AAAABBBB"))
+    M = np.abs(np.arange(8)[:, None] - np.array([0, 0, 0, 7, 0, 7, 7, 7])[None, :]).astype(float)
+    ks = select_keyframes(D, alpha=1.0, T=2, beta=0.5, assign_by=M)
+    assert list(ks.frames) == [0, 4]
+    np.testing.assert_array_equal(ks.frames[ks.assign], [0, 0, 0, 4, 0, 4, 4, 4])
+    # Unmeasured frames take the keyframe of the nearest measured frame (the earlier on a tie).
+    valid = np.array([1, 1, 0, 0, 1, 1, 0, 1], bool)
+    np.testing.assert_array_equal(assign_keyframes(M, [0, 4], valid), [0, 0, 0, 0, 0, 1, 1, 1])
+    with pytest.raises(EngineError, match="no keyframes"):
+        assign_keyframes(M, [])
+
+
+def test_shared_selection_bad_input():
+    with pytest.raises(EngineError, match="differ in size"):
+        select_shared_keyframes({"upper": np.zeros((3, 3)), "lower": np.zeros((4, 4))})
+    with pytest.raises(EngineError, match="lower"):
+        select_shared_keyframes({"upper": np.zeros((3, 3)), "lower": np.zeros((3, 3))}, beta={"lower": -1})
+    with pytest.raises(EngineError, match="no distance matrix"):
+        select_shared_keyframes({})
+
+
+def test_pooled_keyframes_serve_every_part():
+    # The upper body changes at frame 50, the lower at 25 and 75 (poses a, b, a, b): each part's
+    # own keyframes miss the other's changes, the pooled set has them all.
+    upper = block_matrix(["A"] * 50 + ["B"] * 50)
+    lower = block_matrix((["a"] * 25 + ["b"] * 25) * 2)
+    D = {"upper": upper, "lower": lower}
+    own = {p: select_keyframes(D[p], alpha=1.0, T=3, beta=0.5) for p in D}
+    pooled = pool_keyframes(own, D)
+    union = np.union1d(own["upper"].frames, own["lower"].frames)
+    for p, ks in pooled.items():
+        np.testing.assert_array_equal(ks.frames, union)
+        np.testing.assert_array_equal(ks.own_frames, own[p].frames)
+        assert list(ks.order[:len(own[p].order)]) == list(own[p].order)
+        assert sorted(ks.order) == list(union)
+        assert ks.well.all() and ks.cost == naive_cost(ks.well)
+        # Each frame's keyframe (among all of them) shows its own pose in that part.
+        np.testing.assert_array_equal(D[p][ks.frames[ks.assign], np.arange(100)], 0)
+    back = from_arrays(pooled["lower"].to_arrays("lower_"), "lower_")
+    np.testing.assert_array_equal(back.chosen, pooled["lower"].chosen)
