@@ -144,10 +144,11 @@ def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> 
     for part in ("upper", "lower"):
         ks = a.keyframes(part)
         r = rep[part]
-        log(f"  {part}: K = {len(ks.frames)} {list(ks.frames)}; W {ks.well.mean():.1%} J {ks.interp.mean():.1%}; "
+        log(f"  {part}: own K = {len(ks.own_frames)} {list(ks.own_frames)} of {len(ks.frames)}; "
+            f"W {ks.well.mean():.1%} J {ks.interp.mean():.1%}; "
             f"(a) beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "
             f"median {r['median_px']:.1f} px")
-        fig.update({f"K_{part}": len(ks.frames), f"beats_random_{part}": r["beats_random"],
+        fig.update({f"K_{part}": len(ks.own_frames), f"beats_random_{part}": r["beats_random"],
                     f"median_px_{part}": r["median_px"]})
     r = rep["both"]
     log(f"  all joints: beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%}), "

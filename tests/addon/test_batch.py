@@ -345,6 +345,22 @@ def test_phase_one_lists_the_keyframes_to_annotate(e2e, tmp_path):
     assert list(ann.parent.glob("ann.json.*.bak"))  # the file it replaced was backed up
 
 
+def test_shared_keyframes_ask_for_no_more_frames(e2e, tmp_path):
+    """--shared-keyframes: one selection for both parts, never more frames than per part."""
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((out / "annotations.json").read_text())
+    per_part = {k["frame"] for k in doc["keyframes"]}
+    doc["keyframes"] = []
+    ann = tmp_path / "ann.json"
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", tmp_path / "run", "--annotations", ann, "--shared-keyframes")
+    assert r.returncode == pipeline.EXIT_ANNOTATE == 3, r.stderr[-2000:]
+    template = json.loads(ann.read_text())["keyframes"]
+    assert 0 < len(template) <= len(per_part)
+    assert all(sorted(k["parts"]) == ["lower", "upper"] for k in template)
+
+
 def test_a_frame_range_keeps_video_numbering_and_a_blend_camera_works(e2e, tmp_path):
     """--frames 20:70 on the same scene, the reference camera taken from the first run's scene.blend."""
     from keypose.engine import results
