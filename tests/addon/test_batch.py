@@ -288,7 +288,7 @@ def test_batch_headline_figures(e2e):
 def test_refinement_improves_on_the_keyframe_interpolation(e2e):
     """Refinement helps: PA-MPJPE under that of the smooth key-pose interpolation alone
     (`initial_joints_3d`, the result's own).  This scene measured 0.92 of it; `make bench`
-    0.90-0.95 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
+    0.86-0.90 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
     refined, interpolated, _ = _pa(e2e)
     assert refined < 0.97 * interpolated, (refined, interpolated)
 
@@ -296,8 +296,8 @@ def test_refinement_improves_on_the_keyframe_interpolation(e2e):
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
                                        "joints of every frame are transferred from clicked keyframes and "
                                        "carry their click errors, and even a perfect transfer carrying them "
-                                       "refines to only 0.93/0.94 of the interpolation (bench/reconstruct.py "
-                                       "--run, perfect-transfer; 0.72-0.78 with independent 2D noise). "
+                                       "refines to only 0.88-0.95 of the interpolation (bench/reconstruct.py "
+                                       "--run, perfect-transfer; 0.66-0.74 with independent 2D noise). "
                                        "Strict: remove this mark once it is met")
 def test_refinement_beats_the_keyframe_interpolation(e2e):
     """Refinement is shown to help: PA-MPJPE well under that of the smooth key-pose
