@@ -12,8 +12,9 @@ Everything is cached in ``cache_dir`` (default ``<video>.keypose-cache/`` beside
 keyed by a hash of the inputs (the video files' names, sizes and times, the set-up, a given
 localisation), the parameters and the stage's source code, at two levels: *features* (localisation, regions, edge elements,
 matrices A, B, C) and *selection* (D, keyframes, pictures; depends on alpha, T, beta too).  An
-unchanged second run loads everything; a new alpha reuses the features.  Pixels are never
-cached, only features.  Matrices are ``.npy`` files opened memory-mapped, so a long video does
+unchanged second run loads everything; a new alpha reuses the features; :func:`prune_cache`
+keeps the folder bounded (one features set per video, its few most recent selections).  Pixels
+are never cached, only features.  Matrices are ``.npy`` files opened memory-mapped, so a long video does
 not need all eight N x N matrices in memory at once.
 
 Frames that fail to decode, where the subject is lost, or where no subject region is found are
@@ -174,6 +175,11 @@ def _setup_json(setup: dict) -> dict:
             for k in ("frame", "head", "l_foot", "r_foot") if k in setup}
 
 
+def _video_name(source) -> list:
+    """What makes two cache entries the same video: its path and the frame range, not its content."""
+    return [str(Path(getattr(source, "path", "")).resolve()), int(getattr(source, "start", 0)), len(source)]
+
+
 def default_cache_dir(video) -> Path:
     """``<video>.keypose-cache/`` beside the video file or image folder."""
     p = Path(video)
@@ -289,15 +295,17 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
                  bool(pictures), bool(shared))
 
+    vkey = _hash("video", _video_name(source))
     hit = load_analysis(cache, akey)
     if hit is not None:
+        _touch(cache / f"analysis-{akey}.json")  # recently used: kept by the pruning
         report(progress, 1, 1, "analysis (cached)")
         return hit
 
     warnings = []
     feats = _load_features(cache, fkey)
     if feats is None:
-        feats = _compute_features(source, setup, cache, fkey, localisation, progress, warnings)
+        feats = _compute_features(source, setup, cache, fkey, localisation, progress, warnings, vkey)
     loc, regions, es, flags, warnings_f, mats = feats
     warnings = list(warnings_f)
     if N < T:
@@ -332,11 +340,12 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     if pictures:
         result.pictures = draw_pictures(result, source, cache / f"pictures-{akey}")
     report(prog, 3, 3, "pictures")
-    save_analysis(result, cache)
+    save_analysis(result, cache, video=vkey)
+    prune_cache(cache, vkey, fkey, akey)
     return result
 
 
-def _compute_features(source, setup, cache: Path, fkey: str, localisation, progress, warnings):
+def _compute_features(source, setup, cache: Path, fkey: str, localisation, progress, warnings, vkey: str = ""):
     N = len(source)
     frame = int(setup.get("frame", -1))
     if not 0 <= frame < N:
@@ -392,7 +401,7 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
         A, B, C = combine(count[p], total[p], n[p])
         mats[part] = {"A": A, "B": B, "C": C}
     del count, total
-    _save_features(cache, fkey, loc, regions, es, flags, warnings, mats)
+    _save_features(cache, fkey, loc, regions, es, flags, warnings, mats, vkey)
     return _load_features(cache, fkey)
 
 
@@ -430,7 +439,7 @@ def _features_paths(cache: Path, fkey: str):
     return cache / f"features-{fkey}.npz", cache / f"features-{fkey}.json"
 
 
-def _save_features(cache, fkey, loc, regions, es, flags, warnings, mats) -> None:
+def _save_features(cache, fkey, loc, regions, es, flags, warnings, mats, vkey: str = "") -> None:
     from .fileio import atomic_savez
     npz, meta = _features_paths(cache, fkey)
     arrays = {"loc_" + k: np.asarray(v) for k, v in _localisation_arrays(loc).items()}
@@ -441,7 +450,7 @@ def _save_features(cache, fkey, loc, regions, es, flags, warnings, mats) -> None
         for m in "ABC":
             _save_npy(cache / f"matrix-{fkey}-{part}-{m}.npy", mats[part][m])
     atomic_savez(npz, **arrays)
-    atomic_write_json(meta, {"key": fkey, "version": VERSION, "warnings": list(warnings)})
+    atomic_write_json(meta, {"key": fkey, "version": VERSION, "video": vkey, "warnings": list(warnings)})
 
 
 def _save_npy(path: Path, array) -> None:
@@ -471,7 +480,7 @@ def _load_features(cache: Path, fkey: str):
         return None  # a damaged cache is recomputed, never trusted
 
 
-def save_analysis(result: Analysis, cache: Path) -> None:
+def save_analysis(result: Analysis, cache: Path, video: str = "") -> None:
     """Write the selection level (D, keyframes, pictures, warnings) next to the features."""
     from .fileio import atomic_savez
     cache = Path(cache)
@@ -484,12 +493,89 @@ def save_analysis(result: Analysis, cache: Path) -> None:
     atomic_savez(cache / f"keyframes-{akey}.npz", **arrays)
     fkey = result.features_key
     atomic_write_json(cache / f"analysis-{akey}.json", {
-        "format": "keypose-analysis", "version": VERSION, "key": akey, "features": fkey,
+        "format": "keypose-analysis", "version": VERSION, "key": akey, "features": fkey, "video": video,
         "n_frames": result.n_frames, "fps": result.fps, "size": list(result.size),
         "beta": result.beta, "pictures": result.pictures, "warnings": result.warnings,
         "keyframes": {p: [int(f) for f in result.keyframes(p).frames] for p in PARTS},
         "flagged": {str(k): v for k, v in result.flagged().items()},
     })
+
+
+KEEP_SELECTIONS = 4
+"""Selections (alpha, T, beta, mode) kept per video: switching back to a recent one is instant."""
+
+
+def _touch(path: Path) -> None:
+    try:
+        os.utime(path)
+    except OSError:
+        pass
+
+
+def _remove(path: Path) -> None:
+    """Delete a cache file or folder; one still open (a memory map on Windows) is left for later."""
+    import shutil
+    try:
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+    except OSError:
+        pass
+
+
+def prune_cache(cache, video: str, fkey: str, akey: str, keep: int = KEEP_SELECTIONS) -> list:
+    """Delete the cache entries of ``video`` that can no longer be used, so the cache stays bounded.
+
+    The features of one video are N^2 matrices (8 x 1.3 GB at N = 18000): older features of
+    the same video (another code version, set-up or localisation) are deleted, and of its
+    selections the ``keep`` most recently used are kept (``akey`` always).  Entries of other
+    videos sharing the folder, and entries written before the cache recorded its video, are
+    left alone.
+
+    Parameters
+    ----------
+    cache : str or Path
+    video : str
+        Key of the video (path and frame range) the entries belong to.
+    fkey, akey : str
+        The features and selection in use.
+    keep : int
+        Selections of this features key to keep, ``akey`` included.
+
+    Returns
+    -------
+    list of Path
+        What was deleted (or tried to be).
+    """
+    cache = Path(cache)
+    gone = []
+
+    def read(meta):
+        try:
+            return json.loads(meta.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    # The index file goes first: an entry half deleted is then never found, only recomputed.
+    for meta in cache.glob("features-*.json"):
+        info = read(meta)
+        k = info.get("key")
+        if video and info.get("video") == video and k and k != fkey:
+            gone += [meta, cache / f"features-{k}.npz", *cache.glob(f"matrix-{k}-*.npy")]
+    usable, useless = [], []
+    for meta in cache.glob("analysis-*.json"):
+        info = read(meta)
+        k = info.get("key")
+        if not (video and info.get("video") == video and k) or k == akey:
+            continue
+        (usable if info.get("features") == fkey else useless).append((meta.stat().st_mtime, k, meta))
+    usable.sort(reverse=True)  # most recently used first
+    for _, k, meta in usable[max(keep - 1, 0):] + useless:
+        gone += [meta, *cache.glob(f"matrix-{k}-*.npy"), cache / f"keyframes-{k}.npz", cache / f"pictures-{k}"]
+    for path in gone:
+        _remove(path)
+    return gone
 
 
 def load_analysis(cache, akey: str) -> Optional[Analysis]:

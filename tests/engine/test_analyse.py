@@ -119,6 +119,36 @@ def test_second_run_is_loaded_from_the_cache(video, tmp_path):
     assert load_analysis(tmp_path / "c", "no-such-key") is None
 
 
+def test_cache_keeps_what_can_be_used_and_no_more(video, tmp_path):
+    from keypose.engine.analyse import KEEP_SELECTIONS
+    src = open_frames(video, fps=25)
+    loc = still_localisation(60)
+    cache = tmp_path / "c"
+    alphas = [0.95, 0.9, 0.85, 0.8, 0.75, 0.7]
+    for alpha in alphas:
+        analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False)
+    # Only the most recently used selections stay, each whole.
+    assert len(list(cache.glob("analysis-*.json"))) == KEEP_SELECTIONS
+    assert len(list(cache.glob("matrix-*-D.npy"))) == 2 * KEEP_SELECTIONS
+    for alpha in alphas[-KEEP_SELECTIONS:]:
+        rec = Labels()
+        analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False, progress=rec)
+        assert rec.labels == ["analysis (cached)"], alpha
+    # Another video in the same folder is left alone...
+    other = tmp_path / "other"
+    shutil.copytree(video, other)
+    analyse(open_frames(other, fps=25), SETUP, cache_dir=cache, localisation=loc, pictures=False)
+    # ...and new features of this video (another set-up) replace its old ones and their selections.
+    moved = dict(SETUP, head=(HEAD[0] + 1.0, HEAD[1]))
+    analyse(src, moved, cache_dir=cache, localisation=loc, pictures=False)
+    assert len(list(cache.glob("features-*.json"))) == 2
+    assert len(list(cache.glob("analysis-*.json"))) == 2
+    assert len(list(cache.glob("matrix-*-C.npy"))) == 2 * 2
+    rec = Labels()
+    analyse(open_frames(other, fps=25), SETUP, cache_dir=cache, localisation=loc, pictures=False, progress=rec)
+    assert rec.labels == ["analysis (cached)"]
+
+
 def test_cancel_then_resume(video, tmp_path):
     src = open_frames(video, fps=25)
     loc = still_localisation(60)
