@@ -96,6 +96,15 @@ def test_find_keyframes_fills_the_list_and_keeps_markers(clip, truth, cache_dir)
     # the head marker of frame 3 is still there after a second analysis
     assert bpy.ops.keypose.find_keyframes() == {'FINISHED'}
     assert np.allclose(tracks.joints_at(clip, 3)[0], (100.0, 50.0), atol=1e-3)
+    # Shared keyframes: one selection for both parts, never more frames, each chosen by both.
+    chosen = {it.frame for it in s.keyframes if not it.kept}
+    s.shared_keyframes = True
+    try:
+        assert bpy.ops.keypose.find_keyframes() == {'FINISHED'}
+        shared = [it for it in s.keyframes if not it.kept]
+        assert 0 < len(shared) <= len(chosen) and all(it.upper and it.lower for it in shared)
+    finally:
+        s.shared_keyframes = False
 
 
 def test_propose_toggle_preview(clip, truth, cache_dir):
