@@ -81,6 +81,7 @@ def run(scene=None, setup_frame: int = 0, loop: int = 1, log=print) -> dict:
            "right foot within 5% H": float(np.mean(e_feet[:, 1] < 0.05)),
            "all three within 5% H": float(ok.mean()),
            "feet within 5% H, left/right ignored": float(unordered.mean()),
+           "same, frames with both ankles visible": float(unordered[seen.all(axis=1)].mean()),
            "visible feet within 5% H": float((e_feet[seen] < 0.05).mean()),
            "median head error / H": float(np.median(e_head)),
            "median foot error / H": float(np.median(e_feet)),
