@@ -267,7 +267,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         False (default): each part selects its own keyframes, as the paper, and every part then
         draws on all of them (:func:`engine.keyframes.pool_keyframes`).  True: one selection
         for both parts together (:func:`engine.keyframes.select_shared_keyframes`): fewer
-        frames to annotate, fewer key poses (BENCHMARKS.md, "Keyframes shared by both parts").
+        frames to annotate, fewer key poses (BENCHMARKS.md, "Every keyframe for both body parts").
 
     Returns
     -------

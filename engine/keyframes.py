@@ -13,11 +13,13 @@ stretch of ``e`` frames at either end then costs about ``e**2``, the same as an 
 keyframes ``C_K = N (N + 1)``, the largest it can be.  The virtual frames count only in the cost,
 never in J (criterion (1) is the paper's, unchanged).
 
-Beyond the paper, :func:`select_shared_keyframes` picks one set of frames for the upper and the
-lower body together: every annotated frame has all its joints marked, so the frames, not the
-part-keyframes, are what the person pays for.  Each frame's keyframe is then the closest by C,
-the direct edge-element distance that the joint transfer relies on, rather than by its
-neighbourhood average D (which stays the selection's "same pose" test, as in the paper).
+Beyond the paper: every annotated frame has all its joints marked, so a frame chosen for one
+body part is a keyframe of the other at no extra cost.  :func:`pool_keyframes` lets each part
+draw on both parts' selections (what the analysis does), and :func:`select_shared_keyframes`
+picks one set of frames for both parts together (fewer frames, fewer key poses).  The analysis
+takes each frame's keyframe as the closest by C, the direct edge-element distance that the
+joint transfer relies on, rather than by its neighbourhood average D (which stays the
+selection's "same pose" test, as in the paper).
 """
 from __future__ import annotations
 
@@ -348,7 +350,8 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
     parts = list(D)
     if not parts:
         raise EngineError("no distance matrix given: no keyframes")
-    mats = {p: _check_square(D[p], f"D ({p})") for p in parts}
+    label = (lambda p: "D") if len(parts) == 1 else (lambda p: f"D ({p})")
+    mats = {p: _check_square(D[p], label(p)) for p in parts}
     n = mats[parts[0]].shape[0]
     if any(m.shape[0] != n for m in mats.values()):
         raise EngineError(f"the parts' distance matrices differ in size: "
@@ -360,7 +363,7 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
     betas = {p: choose_beta(mats[p], fps=fps) if beta.get(p) is None else float(beta[p]) for p in parts}
     for p, b in betas.items():
         if not np.isfinite(b) or b <= 0:
-            raise EngineError(f"beta ({p}) must be a positive number, got {b}")
+            raise EngineError(f"beta{'' if len(parts) == 1 else f' ({p})'} must be a positive number, got {b}")
     need = int(np.ceil(alpha * n - 1e-9))
     valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
     if not valid.any():
