@@ -162,18 +162,21 @@ def test_bad_frames_are_flagged_and_never_keyframes(video, tmp_path):
     (video / "00007.png").write_bytes(b"not a png")   # decode failure
     lost = np.zeros(60, bool)
     lost[20:23] = True                                 # subject lost (e.g. occluded)
-    a = analyse(open_frames(video, fps=25), SETUP, cache_dir=tmp_path / "c",
-                localisation=still_localisation(60, lost=lost))
-    assert a.flagged() == {7: ["decode_failure"], 20: ["subject_lost"], 21: ["subject_lost"], 22: ["subject_lost"]}
-    assert any("decode failure: 7" in w for w in a.warnings)
-    assert any("subject lost: 20, 21, 22" in w for w in a.warnings)
-    for part in ("upper", "lower"):
-        ks = a.keyframes(part)
-        assert not np.isin(ks.frames, [7, 20, 21, 22]).any()
-        assert not ks.well[[7, 20, 21, 22]].any()
-        for m in "ABCD":
-            assert np.isfinite(np.asarray(a.matrices[part][m])).all()
-    assert len(a.edgels[7]) == 0 and len(a.edgels[8]) > 0
+    for shared in (False, True):
+        a = analyse(open_frames(video, fps=25), SETUP, cache_dir=tmp_path / "c",
+                    localisation=still_localisation(60, lost=lost), shared=shared)
+        assert a.flagged() == {7: ["decode_failure"], 20: ["subject_lost"], 21: ["subject_lost"], 22: ["subject_lost"]}
+        assert any("decode failure: 7" in w for w in a.warnings)
+        assert any("subject lost: 20, 21, 22" in w for w in a.warnings)
+        for part in ("upper", "lower"):
+            ks = a.keyframes(part)
+            assert not np.isin(ks.frames, [7, 20, 21, 22]).any()
+            assert not ks.well[[7, 20, 21, 22]].any()
+            # A flagged frame takes the keyframe of its nearest measured neighbour.
+            np.testing.assert_array_equal(ks.assign[[20, 21, 22]], ks.assign[[19, 19, 23]])
+            for m in "ABCD":
+                assert np.isfinite(np.asarray(a.matrices[part][m])).all()
+        assert len(a.edgels[7]) == 0 and len(a.edgels[8]) > 0
 
 
 def test_short_video_and_bad_setup(video, tmp_path):
