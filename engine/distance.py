@@ -184,13 +184,23 @@ def combine(count: np.ndarray, total: np.ndarray, n: np.ndarray):
     return A.astype(np.float32), B.astype(np.float32), C.astype(np.float32)
 
 
-def smooth(C: np.ndarray, beta: float) -> np.ndarray:
+DENSE_FROM = 0.03
+"""Neighbour density (share of frame pairs closer than beta) from which :func:`smooth` multiplies
+densely.  A sparse product costs ~ density x N^3 single-threaded, a dense one N^3 through the
+multi-threaded BLAS; on the 2-core bench machine they break even at ~3.5% (N = 7200).  Long
+videos of repeated actions are dense: every recurrence of a pose adds neighbours."""
+
+
+def smooth(C: np.ndarray, beta: float, dense=None) -> np.ndarray:
     """D of section 4.2: rows and columns of C averaged over the frames closer than beta.
 
     Parameters
     ----------
     C : ndarray of shape (N, N)
     beta : float
+    dense : bool, optional
+        Multiply with dense blocks (BLAS) or sparse; default by the neighbour density
+        (:data:`DENSE_FROM`).  Both give the same D.
 
     Returns
     -------
@@ -200,10 +210,46 @@ def smooth(C: np.ndarray, beta: float) -> np.ndarray:
     N = C.shape[0]
     near = sp.csr_matrix(C < beta, dtype=np.float32)
     near = (near + sp.identity(N, np.float32, format="csr")).astype(bool).astype(np.float32)
-    S = sp.diags(1.0 / np.asarray(near.sum(axis=1)).ravel()) @ near
-    SC = np.asarray(S @ C, np.float32)                 # rows averaged
-    D = np.asarray(S @ SC.T, np.float32).T             # then columns: (S (S C)^T)^T = S C S^T
-    return np.ascontiguousarray(0.5 * (D + D.T)) if np.allclose(C, C.T) else np.ascontiguousarray(D)
+    S = (sp.diags(1.0 / np.asarray(near.sum(axis=1)).ravel()) @ near).tocsr().astype(np.float32)
+    if dense is None:
+        dense = S.nnz >= DENSE_FROM * N * N
+    if dense:
+        rows = max(1, (64 << 20) // (4 * N))       # 64 MB of S densified at a time
+        SC = np.empty((N, N), np.float32)
+        for r in range(0, N, rows):
+            SC[r:r + rows] = S[r:r + rows].toarray() @ C            # rows averaged
+        D = np.empty((N, N), np.float32)
+        for r in range(0, N, rows):
+            D[:, r:r + rows] = SC @ S[r:r + rows].toarray().T       # then columns
+        del SC
+    else:
+        SC = np.asarray(S @ C, np.float32)                 # rows averaged
+        D = np.ascontiguousarray(np.asarray(S @ SC.T, np.float32).T)   # (S (S C)^T)^T = S C S^T
+        del SC
+    if _symmetric(C):
+        _symmetrise(D)
+    return D
+
+
+def _blocks(N: int):
+    step = max(1, (16 << 20) // (4 * N))
+    return [(a, min(a + step, N)) for a in range(0, N, step)]
+
+
+def _symmetric(C) -> bool:
+    """``allclose(C, C.T)`` block by block: no N x N temporaries."""
+    N = C.shape[0]
+    return all(np.allclose(np.asarray(C[a:b]), np.asarray(C[:, a:b]).T) for a, b in _blocks(N))
+
+
+def _symmetrise(D: np.ndarray) -> None:
+    """``D = (D + D.T) / 2`` in place, block pair by block pair."""
+    bl = _blocks(D.shape[0])
+    for i, (a, b) in enumerate(bl):
+        for c, d in bl[i:]:
+            m = 0.5 * (D[a:b, c:d] + D[c:d, a:b].T)
+            D[a:b, c:d] = m
+            D[c:d, a:b] = m.T
 
 
 def distance_matrices(edgels: EdgelSet, n_labels: int = None, beta=None, fps=None, progress=None) -> dict:

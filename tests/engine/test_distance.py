@@ -101,11 +101,18 @@ def test_smooth_is_row_and_column_average():
     x = np.cumsum(rng.normal(size=30))
     C = np.abs(x[:, None] - x[None, :]).astype(np.float32)
     beta = 1.0
-    D = smooth(C, beta)
     near = [np.flatnonzero((C[i] < beta) | (np.arange(30) == i)) for i in range(30)]
     ref = np.array([[C[np.ix_(near[i], near[j])].mean() for j in range(30)] for i in range(30)])
-    np.testing.assert_allclose(D, ref, rtol=1e-5, atol=1e-6)
-    assert D.dtype == np.float32
+    for dense in (None, False, True):       # by density, sparse and dense products agree
+        D = smooth(C, beta, dense=dense)
+        np.testing.assert_allclose(D, ref, rtol=1e-5, atol=1e-6)
+        assert D.dtype == np.float32
+    # An asymmetric C stays asymmetric (no symmetrising), either way.
+    A = C + np.triu(np.ones_like(C), 1)
+    near = [np.flatnonzero((A[i] < beta) | (np.arange(30) == i)) for i in range(30)]
+    ref = np.array([[A[np.ix_(near[i], near[j])].mean() for j in range(30)] for i in range(30)])
+    for dense in (False, True):
+        np.testing.assert_allclose(smooth(A, beta, dense=dense), ref, rtol=1e-5, atol=1e-6)
 
 
 def test_combine_definition():
