@@ -24,7 +24,6 @@ keyframe of the nearest measured frame.  The stage goes on and says so in ``warn
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 from dataclasses import dataclass, field
@@ -353,6 +352,9 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
     setup_image = source.read(frame)
     if setup_image is None:
         raise EngineError(f"{getattr(source, 'path', 'video')}: set-up frame {frame} cannot be decoded")
+    # The matrices are rewritten in place: drop the index first, so a half-written set is
+    # never loaded (an interrupted run recomputes it).
+    _remove(_features_paths(cache, fkey)[1])
     if localisation is None:
         from .localise import localise
         cache.mkdir(parents=True, exist_ok=True)
@@ -395,14 +397,35 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
         raise EngineError(f"{getattr(source, 'path', 'video')}: no frame could be measured "
                           "(all failed to decode, lost the subject or showed none of its colours)")
 
-    count, total, n = directed_sums(es, regions.n_regions, scaled(progress, 0.75, 0.9))
-    mats = {}
-    for p, part in enumerate(PARTS):
-        A, B, C = combine(count[p], total[p], n[p])
-        mats[part] = {"A": A, "B": B, "C": C}
-    del count, total
-    _save_features(cache, fkey, loc, regions, es, flags, warnings, mats, vkey)
+    _write_matrices(cache, fkey, es, regions.n_regions, scaled(progress, 0.75, 0.9))
+    _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey)
     return _load_features(cache, fkey)
+
+
+def _write_matrices(cache: Path, fkey: str, es: EdgelSet, n_labels: int, progress) -> None:
+    """A, B, C of both parts straight into their cache files, through memory maps.
+
+    The directed sums (2 x 2 x N^2 float32) go to scratch files beside them and are deleted
+    after: nothing N x N is held in memory (at N = 18000 the sums are 5.2 GB, A, B, C 7.8 GB).
+    """
+    from numpy.lib.format import open_memmap
+    N = len(es)
+    cache.mkdir(parents=True, exist_ok=True)
+    scratch = [cache / f"scratch-{fkey}-{name}.npy" for name in ("count", "total")]
+    try:
+        count, total = (open_memmap(p, mode="w+", dtype=np.float32, shape=(2, N, N)) for p in scratch)
+        count, total, n = directed_sums(es, n_labels, progress, out=(count, total))
+        for p, part in enumerate(PARTS):
+            outs = [open_memmap(cache / f"matrix-{fkey}-{part}-{m}.npy", mode="w+", dtype=np.float32, shape=(N, N))
+                    for m in "ABC"]
+            combine(count[p], total[p], n[p], out=outs)
+            for o in outs:
+                o.flush()
+            del outs
+        del count, total
+    finally:
+        for p in scratch:
+            _remove(p)
 
 
 # ---------------------------------------------------------------------------------------
@@ -439,25 +462,21 @@ def _features_paths(cache: Path, fkey: str):
     return cache / f"features-{fkey}.npz", cache / f"features-{fkey}.json"
 
 
-def _save_features(cache, fkey, loc, regions, es, flags, warnings, mats, vkey: str = "") -> None:
+def _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey: str = "") -> None:
+    """The features' arrays, then their index (JSON) last: the matrices are already written."""
     from .fileio import atomic_savez
     npz, meta = _features_paths(cache, fkey)
     arrays = {"loc_" + k: np.asarray(v) for k, v in _localisation_arrays(loc).items()}
     arrays.update(regions.to_arrays())
     arrays.update(es.to_arrays())
     arrays["flags"] = flags
-    for part in PARTS:
-        for m in "ABC":
-            _save_npy(cache / f"matrix-{fkey}-{part}-{m}.npy", mats[part][m])
     atomic_savez(npz, **arrays)
     atomic_write_json(meta, {"key": fkey, "version": VERSION, "video": vkey, "warnings": list(warnings)})
 
 
 def _save_npy(path: Path, array) -> None:
-    from .fileio import atomic_write_bytes
-    buf = io.BytesIO()
-    np.save(buf, np.asarray(array, np.float32))
-    atomic_write_bytes(path, buf.getvalue())
+    from .fileio import atomic_save_npy
+    atomic_save_npy(path, np.asarray(array, np.float32))
 
 
 def _load_features(cache: Path, fkey: str):
@@ -529,9 +548,9 @@ def prune_cache(cache, video: str, fkey: str, akey: str, keep: int = KEEP_SELECT
 
     The features of one video are N^2 matrices (8 x 1.3 GB at N = 18000): older features of
     the same video (another code version, set-up or localisation) are deleted, and of its
-    selections the ``keep`` most recently used are kept (``akey`` always).  Entries of other
-    videos sharing the folder, and entries written before the cache recorded its video, are
-    left alone.
+    selections the ``keep`` most recently used are kept (``akey`` always).  Scratch sums a
+    killed run left behind go too.  Entries of other videos sharing the folder, and entries
+    written before the cache recorded its video, are left alone.
 
     Parameters
     ----------
@@ -573,6 +592,9 @@ def prune_cache(cache, video: str, fkey: str, akey: str, keep: int = KEEP_SELECT
     usable.sort(reverse=True)  # most recently used first
     for _, k, meta in usable[max(keep - 1, 0):] + useless:
         gone += [meta, *cache.glob(f"matrix-{k}-*.npy"), cache / f"keyframes-{k}.npz", cache / f"pictures-{k}"]
+    # Scratch sums left by a killed run (2 x 2 x N^2 float32); a running one keeps its open
+    # files (POSIX) or cannot lose them (Windows refuses).
+    gone += [p for p in cache.glob("scratch-*.npy") if not p.name.startswith(f"scratch-{fkey}-")]
     for path in gone:
         _remove(path)
     return gone

@@ -73,7 +73,7 @@ def _angles(tan):
     return np.mod(np.arctan2(tan[:, 1], tan[:, 0]), 2 * np.pi)
 
 
-def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
+def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None, out=None):
     """Directed match counts and distance sums for all ordered frame pairs, both parts.
 
     Parameters
@@ -83,6 +83,9 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
     n_labels : int, optional
         Number of colour regions; default from the data.
     progress : callable, optional
+    out : (count, total), optional
+        Arrays of shape (2, N, N), float32, to fill (memory maps keep a long video's sums
+        on disk); default new arrays.
 
     Returns
     -------
@@ -114,8 +117,14 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
     cell = gy * wg + gx
     qcol = (labels * N_BINS + qbin) * (hg * wg) + cell
 
-    count = np.zeros((2, N, N), np.float32)
-    total = np.zeros((2, N, N), np.float32)
+    if out is None:
+        count, total = np.zeros((2, N, N), np.float32), np.zeros((2, N, N), np.float32)
+    else:
+        count, total = out
+        if count.shape != (2, N, N) or total.shape != (2, N, N):
+            raise EngineError(f"directed_sums: out arrays must be (2, {N}, {N}), got {count.shape}, {total.shape}")
+        count[...] = 0
+        total[...] = 0
     n = np.zeros((2, N), np.float32)
     if qcol.size == 0:
         return count, total, n
@@ -162,26 +171,40 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None):
     return count, total, n
 
 
-def combine(count: np.ndarray, total: np.ndarray, n: np.ndarray):
+def combine(count: np.ndarray, total: np.ndarray, n: np.ndarray, out=None):
     """A, B, C of one part from the directed sums, both directions together.
+
+    Computed in blocks of rows, so the working memory is bounded whatever N (the sums and the
+    outputs may be memory maps).
 
     Parameters
     ----------
     count, total : ndarrays of shape (N, N), float32
     n : ndarray of shape (N,)
+    out : (A, B, C), optional
+        Arrays of shape (N, N), float32, to fill; default new arrays.
 
     Returns
     -------
     A, B, C : ndarrays of shape (N, N), float32
     """
-    matched = count + count.T
-    dist = total + total.T
-    n_pair = n[:, None] + n[None, :]
-    A = np.divide(matched, n_pair, out=np.zeros_like(matched), where=n_pair > 0)
-    B = np.divide(dist, matched, out=np.full_like(matched, TAU), where=matched > 0)
-    B = np.minimum(B, TAU)  # float rounding: a mean of distances < TAU stays < TAU
-    C = A * B + (1.0 - A) * B.max()
-    return A.astype(np.float32), B.astype(np.float32), C.astype(np.float32)
+    N = count.shape[0]
+    A, B, C = out if out is not None else (np.empty((N, N), np.float32) for _ in range(3))
+    n = np.asarray(n, np.float32)
+    b_max = 0.0
+    for a, b in _blocks(N):
+        matched = np.asarray(count[a:b], np.float32) + np.asarray(count[:, a:b], np.float32).T
+        dist = np.asarray(total[a:b], np.float32) + np.asarray(total[:, a:b], np.float32).T
+        n_pair = n[a:b, None] + n[None, :]
+        A[a:b] = np.divide(matched, n_pair, out=np.zeros_like(matched), where=n_pair > 0)
+        # float rounding: a mean of distances < TAU stays < TAU
+        Bb = np.minimum(np.divide(dist, matched, out=np.full_like(matched, TAU), where=matched > 0), TAU)
+        B[a:b] = Bb
+        b_max = max(b_max, float(Bb.max()) if Bb.size else 0.0)
+    for a, b in _blocks(N):
+        Ab = np.asarray(A[a:b])
+        C[a:b] = Ab * np.asarray(B[a:b]) + (1.0 - Ab) * np.float32(b_max)
+    return A, B, C
 
 
 DENSE_FROM = 0.03

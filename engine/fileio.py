@@ -52,6 +52,11 @@ def atomic_write_json(path, obj) -> Path:
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
 
 
+def atomic_save_npy(path, array) -> Path:
+    """``np.save`` to ``path`` atomically, streamed (no copy of the array in memory)."""
+    return _atomic(path, lambda fh: np.save(fh, array))
+
+
 def atomic_savez(path, **arrays) -> Path:
     """``np.savez_compressed`` to ``path`` atomically."""
     return _atomic(path, lambda fh: np.savez_compressed(fh, **arrays))

@@ -125,11 +125,14 @@ def test_cache_keeps_what_can_be_used_and_no_more(video, tmp_path):
     loc = still_localisation(60)
     cache = tmp_path / "c"
     alphas = [0.95, 0.9, 0.85, 0.8, 0.75, 0.7]
+    cache.mkdir()
+    (cache / "scratch-0123456789abcdef-count.npy").write_bytes(b"left by a killed run")
     for alpha in alphas:
         analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False)
     # Only the most recently used selections stay, each whole.
     assert len(list(cache.glob("analysis-*.json"))) == KEEP_SELECTIONS
     assert len(list(cache.glob("matrix-*-D.npy"))) == 2 * KEEP_SELECTIONS
+    assert not list(cache.glob("scratch-*"))
     for alpha in alphas[-KEEP_SELECTIONS:]:
         rec = Labels()
         analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False, progress=rec)

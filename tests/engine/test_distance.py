@@ -115,6 +115,25 @@ def test_smooth_is_row_and_column_average():
         np.testing.assert_allclose(smooth(A, beta, dense=dense), ref, rtol=1e-5, atol=1e-6)
 
 
+def test_combine_in_blocks_into_memory_maps(tmp_path):
+    # N = 3000 spans three row blocks: the blocks and the memory-mapped outputs change nothing.
+    from numpy.lib.format import open_memmap
+    rng = np.random.default_rng(2)  # any seed: compared with the formula written out
+    N = 3000
+    n = rng.integers(0, 40, N).astype(np.float32)
+    count = (rng.random((N, N), np.float32) * n[:, None]).round()
+    total = count * rng.random((N, N), np.float32) * 0.1
+    matched, dist, n_pair = count + count.T, total + total.T, n[:, None] + n[None, :]
+    A = np.where(n_pair > 0, matched / np.where(n_pair > 0, n_pair, 1), 0)
+    B = np.minimum(np.where(matched > 0, dist / np.where(matched > 0, matched, 1), TAU), TAU)
+    C = A * B + (1 - A) * B.max()
+    outs = [open_memmap(tmp_path / f"{m}.npy", mode="w+", dtype=np.float32, shape=(N, N)) for m in "ABC"]
+    got = combine(count, total, n, out=outs)
+    for m, want, have in zip("ABC", (A, B, C), got):
+        np.testing.assert_allclose(have, want, rtol=1e-6, atol=1e-7, err_msg=m)
+    np.testing.assert_allclose(np.load(tmp_path / "C.npy"), C, rtol=1e-6, atol=1e-7)
+
+
 def test_combine_definition():
     count = np.array([[4, 1], [3, 2]], np.float32)
     total = np.array([[0, 0.1], [0.2, 0]], np.float32)
