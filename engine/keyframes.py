@@ -221,12 +221,24 @@ def _neighbours(D: np.ndarray, beta: float, valid: np.ndarray):
         near = (D[start:start + block] < beta) & valid
         near[np.arange(near.shape[0]), np.arange(start, start + near.shape[0])] = True
         r, c = np.nonzero(near)
-        rows.append(r + start)
-        cols.append(c)
-    return np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64)
+        rows.append((r + start).astype(np.int32))
+        cols.append(c.astype(np.int32))
+    # int32: a long video has tens of millions of pairs (N < 2^31 frames).
+    return np.concatenate(rows), np.concatenate(cols)
 
 
 def _candidate_costs(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int, cost: int) -> np.ndarray:
+    """C_K of W plus each candidate's frames (:func:`_candidate_costs_of`), in chunks of whole
+    rows so the working memory stays bounded however many pairs there are."""
+    out = np.full(n_rows, cost, np.int64)
+    bounds = np.searchsorted(rows, np.arange(0, n_rows + 1, max(1, n_rows * _CHUNK_ELEMENTS // max(rows.size, 1))))
+    bounds = np.unique(np.r_[bounds, rows.size])
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        out += _candidate_costs_of(rows[s:e], cols[s:e], W, n_rows, cost) - cost
+    return out
+
+
+def _candidate_costs_of(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int, cost: int) -> np.ndarray:
     """C_K of W plus each candidate's frames, for all candidates at once, from the gaps they split.
 
     Only frames not yet in W change anything: each lands in a gap ``(a, b)`` of the current W
@@ -239,7 +251,7 @@ def _candidate_costs(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: 
     """
     n = W.shape[0]
     new = ~W[cols]
-    r, c = rows[new], cols[new]
+    r, c = rows[new].astype(np.int64), cols[new].astype(np.int64)
     out = np.full(n_rows, cost, np.int64)
     if r.size == 0:
         return out
@@ -391,7 +403,8 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
         chosen.append(best_k)
         for p in parts:
             rows, cols = near[p]
-            W[p][cols[rows == best_k]] = True
+            lo, hi = np.searchsorted(rows, [best_k, best_k + 1])   # rows are sorted
+            W[p][cols[lo:hi]] = True
             cost[p] = int(c[p][best_k])
 
     frames = np.array(sorted(chosen), dtype=np.int64)

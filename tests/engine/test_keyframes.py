@@ -243,3 +243,17 @@ def test_pooled_keyframes_serve_every_part():
         np.testing.assert_array_equal(D[p][ks.frames[ks.assign], np.arange(100)], 0)
     back = from_arrays(pooled["lower"].to_arrays("lower_"), "lower_")
     np.testing.assert_array_equal(back.chosen, pooled["lower"].chosen)
+
+
+def test_selection_in_small_chunks_is_the_same(monkeypatch):
+    # The candidates' costs are summed over chunks of whole rows of the neighbour pairs (memory
+    # bounded for long videos): tiny chunks must pick the same keyframes in the same order.
+    import keypose.engine.keyframes as kf
+    rng = np.random.default_rng(4)  # any seed: the two runs must agree
+    pose = np.cumsum(rng.normal(0, 0.15, 80))
+    D = np.abs(pose[:, None] - pose[None, :]).astype(np.float32)
+    whole = select_keyframes(D, alpha=0.95, T=4, beta=0.3)
+    monkeypatch.setattr(kf, "_CHUNK_ELEMENTS", 7)
+    chunked = select_keyframes(D, alpha=0.95, T=4, beta=0.3)
+    np.testing.assert_array_equal(chunked.order, whole.order)
+    assert chunked.cost == whole.cost
