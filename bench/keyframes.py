@@ -129,13 +129,16 @@ def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> 
     truth, src, setup, truth_loc = _load(scene)
     N = len(src)
     log(f"scene {scene}: {N} frames {src.size[0]}x{src.size[1]} at {src.fps:g} fps, localisation: {localise}")
+    given = truth_loc if localise == "truth" else None
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        a = analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=truth_loc if localise == "truth" else None)
+        a = analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=given)
         t_run = time.perf_counter() - t0
         t0 = time.perf_counter()
-        analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=truth_loc if localise == "truth" else None)
+        analyse(src, setup, cache_dir=tmp, alpha=alpha, localisation=given)
         t_again = time.perf_counter() - t0
+        # The other selection mode, on the same cached features: one keyframe set for both parts.
+        s = analyse(src, setup, cache_dir=tmp, alpha=alpha, shared=True, localisation=given, pictures=False)
     rep = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": a.upper, "lower": a.lower})
     log(f"analyse: {t_run:.1f} s, unchanged second run {t_again * 1e3:.0f} ms; T = {a.upper.T}, "
         f"beta upper {a.beta['upper']:.4f} lower {a.beta['lower']:.4f}")
@@ -158,10 +161,6 @@ def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> 
     fig.update({"beats_random": r["beats_random"], "beats_random_expected": r["beats_random_expected"],
                 "median_px": r["median_px"], "annotated_share": a.annotation_share(),
                 "flagged": len(a.flagged())})
-    # The other selection mode, on the same features: one keyframe set for both parts.
-    with tempfile.TemporaryDirectory() as tmp:
-        s = analyse(src, setup, cache_dir=tmp, alpha=alpha, shared=True,
-                    localisation=truth_loc if localise == "truth" else None, pictures=False)
     r = representativeness(truth["joints_2d"], truth["feet_2d"], {"upper": s.upper, "lower": s.lower})["both"]
     log(f"shared keyframes: {len(s.keyframe_frames())} frames = {s.annotation_share():.2%}, "
         f"beats random {r['beats_random']:.1%} (expected {r['beats_random_expected']:.1%})")

@@ -228,18 +228,18 @@ def _neighbours(D: np.ndarray, beta: float, valid: np.ndarray):
 
 
 def _candidate_costs(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int, cost: int) -> np.ndarray:
-    """C_K of W plus each candidate's frames (:func:`_candidate_costs_of`), in chunks of whole
+    """C_K of W plus each candidate's frames (:func:`_cost_changes`), in chunks of whole
     rows so the working memory stays bounded however many pairs there are."""
     out = np.full(n_rows, cost, np.int64)
     bounds = np.searchsorted(rows, np.arange(0, n_rows + 1, max(1, n_rows * _CHUNK_ELEMENTS // max(rows.size, 1))))
     bounds = np.unique(np.r_[bounds, rows.size])
     for s, e in zip(bounds[:-1], bounds[1:]):
-        out += _candidate_costs_of(rows[s:e], cols[s:e], W, n_rows, cost) - cost
+        out += _cost_changes(rows[s:e], cols[s:e], W, n_rows)
     return out
 
 
-def _candidate_costs_of(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int, cost: int) -> np.ndarray:
-    """C_K of W plus each candidate's frames, for all candidates at once, from the gaps they split.
+def _cost_changes(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_rows: int) -> np.ndarray:
+    """Change of C_K when each candidate's frames join W, for all candidates at once, from the gaps they split.
 
     Only frames not yet in W change anything: each lands in a gap ``(a, b)`` of the current W
     and the gap's ``g**2`` is replaced by the squares of its pieces (with the end terms of
@@ -252,9 +252,8 @@ def _candidate_costs_of(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_row
     n = W.shape[0]
     new = ~W[cols]
     r, c = rows[new].astype(np.int64), cols[new].astype(np.int64)
-    out = np.full(n_rows, cost, np.int64)
     if r.size == 0:
-        return out
+        return np.zeros(n_rows, np.int64)
     w = np.concatenate([[-1], np.flatnonzero(W), [n]]).astype(np.int64)
     gi = np.searchsorted(w, c)                     # c lies in the gap (w[gi - 1], w[gi])
     key = r * len(w) + gi
@@ -273,7 +272,7 @@ def _candidate_costs_of(rows: np.ndarray, cols: np.ndarray, W: np.ndarray, n_row
     last = end & (gi == len(w) - 1)
     delta -= np.bincount(r[first], weights=(left[first] - g[first]).astype(np.float64), minlength=n_rows)
     delta -= np.bincount(r[last], weights=(right[last] - g[last]).astype(np.float64), minlength=n_rows)
-    return out + np.rint(delta).astype(np.int64)
+    return np.rint(delta).astype(np.int64)
 
 
 def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
@@ -447,14 +446,14 @@ def pool_keyframes(sets: dict, D: dict, assign_by=None, valid=None) -> dict:
         n = ks.n_frames
         ok = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
         W = np.zeros(n, bool)
-        for start in range(0, frames.size, max(1, _CHUNK_ELEMENTS // n)):
-            W |= (np.asarray(D[p][frames[start:start + max(1, _CHUNK_ELEMENTS // n)]]) < ks.beta).any(axis=0)
+        step = max(1, _CHUNK_ELEMENTS // n)
+        for start in range(0, frames.size, step):
+            W |= (np.asarray(D[p][frames[start:start + step]]) < ks.beta).any(axis=0)
         W &= ok
         W[frames] = True
-        own = list(np.asarray(ks.order if ks.order is not None else ks.frames, np.int64))
-        rest = [int(f) for q, other in sets.items() if q != p
-                for f in (other.order if other.order is not None else other.frames) if int(f) not in own]
-        order = list(dict.fromkeys(own + rest))
+        # Its own picks first, then the other parts' in theirs.
+        picks = [ks] + [other for q, other in sets.items() if q != p]
+        order = list(dict.fromkeys(int(f) for k in picks for f in (k.order if k.order is not None else k.frames)))
         out[p] = KeyframeSet(frames=frames.copy(), assign=assign_keyframes(by.get(p, D[p]), frames, ok),
                              well=W, interp=_interpolatable(W, ks.T), beta=ks.beta, cost=float(_gap_cost(W)),
                              T=ks.T, alpha=ks.alpha, order=np.array(order, np.int64),
