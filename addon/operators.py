@@ -232,16 +232,14 @@ def _pictures_of(analysis) -> list:
 def apply_analysis(context, analysis) -> None:
     """Fill the keyframe list from an analysis, keeping every annotated frame and its flags."""
     s = settings_of(context)
-    upper = set(int(f) for f in analysis.upper.frames)
-    lower = set(int(f) for f in analysis.lower.frames)
-    chose = analysis.keyframe_parts()
+    chose = analysis.keyframe_parts()            # every keyframe -> the parts that chose it
     annotated = set(tracks.annotated_frames(s.clip))
     old = {it.frame: (tuple(it.depth)) for it in s.keyframes}
     s.keyframes.clear()
-    for frame in sorted(upper | lower | annotated):
+    for frame in sorted(set(chose) | annotated):
         it = tracks.ensure_keyframe_item(s, frame)
         it.upper, it.lower = ("upper" in chose.get(frame, ()), "lower" in chose.get(frame, ()))
-        it.kept = frame not in upper | lower
+        it.kept = frame not in chose
         if frame in old:
             it.depth = old[frame]
     beta = getattr(analysis, "beta", None)
