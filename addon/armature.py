@@ -14,7 +14,8 @@ from mathutils import Matrix, Vector
 from ..engine import EngineError
 from ..engine.results import STATUS_NAMES
 from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, LINKS, L
-from . import anim_compat, posemath
+from ..runner import posemath
+from . import anim_compat
 
 ARMATURE_NAME = "Keypose Skeleton"
 BODY_NAME = "Keypose Body"

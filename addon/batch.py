@@ -9,7 +9,7 @@
 ``--simulate-annotator`` a run has two phases: the first writes the keyframes to annotate
 (``DIR/keyframes.png`` and a template in the annotation file) and exits with code 3; the
 person annotates (in the panel, or any tool writing the annotation JSON); the same command
-run again reconstructs.  Exit codes: see :mod:`addon.pipeline` (0 ok, 1 internal error,
+run again reconstructs.  Exit codes: see :mod:`runner` (0 ok, 1 internal error,
 2 bad input, 3 annotations needed, 4 output folder holds another run, 5 keyframes missing
 from the annotations, 130 cancelled).
 
@@ -26,11 +26,6 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-
-def _pipeline():
-    from . import pipeline
-    return pipeline
-
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -50,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shared-keyframes", action="store_true",
                    help="choose one keyframe set for both body parts together: fewer frames to annotate, "
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
+    p.add_argument("--joints-2d", default="transfer", help="where every frame's 2D joints come from "
+                                                          "(runner.providers; default transfer: the paper's)")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
@@ -68,15 +65,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from_args(args):
-    pipeline = _pipeline()
-    return pipeline.Settings(
+    from .. import runner
+    return runner.Settings(
         video=Path(args.video), out=Path(args.out),
         annotations=Path(args.annotations) if args.annotations else None,
         alpha=args.alpha, T=args.T, beta=args.beta, shared_keyframes=args.shared_keyframes, solver=args.solver,
         reference_camera=args.reference_camera, reference_video=args.reference_video,
-        truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
+        truth=args.simulate_annotator, frames=runner.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps)
+        render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d)
 
 
 VERIFY_TILES = 24
@@ -155,7 +152,7 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     # camera looks at it: with a truth, aligned as the reference-view error is (global
     # scale, true pelvis); else at the weak-perspective depth f / scale of the main camera.
     # scene.blend keeps this placement; result.npz keeps the engine's own numbers.
-    from .pipeline import place_at_truth, place_in_camera
+    from ..runner.summary import place_at_truth, place_in_camera
     keyed = result
     if s.main_camera is not None and truth is not None:
         keyed = dict(result, joints_3d=place_at_truth(result, truth))
@@ -273,8 +270,8 @@ def _cameras_from_blend(path: Path) -> tuple:
 
 
 def pipeline_error(message: str):
-    from . import pipeline
-    return pipeline.BatchError(pipeline.EXIT_BAD_INPUT, message)
+    from ..runner import EXIT_BAD_INPUT, BatchError
+    return BatchError(EXIT_BAD_INPUT, message)
 
 
 def print_summary(outcome, stream=sys.stdout) -> None:
@@ -330,27 +327,28 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: 0 for --help, 2 for usage errors
         return int(exc.code or 0)
     from .. import engine
-    pipeline = _pipeline()
+    from .. import runner
+    from ..runner.phases import run
     try:
         settings = settings_from_args(args)
-        outcome = pipeline.run(settings, progress=StageProgress(), log=_note, blender_steps=blender_steps)
-    except pipeline.BatchError as exc:
+        outcome = run(settings, progress=StageProgress(), log=_note, blender_steps=blender_steps)
+    except runner.BatchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     except engine.EngineError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return pipeline.EXIT_BAD_INPUT
+        return runner.EXIT_BAD_INPUT
     except (engine.Cancelled, KeyboardInterrupt):
         print("cancelled", file=sys.stderr)
-        return pipeline.EXIT_CANCELLED
+        return runner.EXIT_CANCELLED
     except Exception:  # a bug: show it whole
         traceback.print_exc()
-        return pipeline.EXIT_INTERNAL
-    if outcome.code != pipeline.EXIT_OK:
+        return runner.EXIT_INTERNAL
+    if outcome.code != runner.EXIT_OK:
         print(outcome.message, file=sys.stderr)
         return outcome.code
     print_summary(outcome)
-    return pipeline.EXIT_OK
+    return runner.EXIT_OK
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ Steps
 1. ``pip download --only-binary :all:`` the wheels Blender does not ship (scipy,
    opencv-python-headless; never numpy, which Blender bundles and which must not be
    shadowed) for each platform, into ``./wheels``.
-2. Stage the package (root ``__init__.py``, ``engine/``, ``addon/``, the manifest with the
+2. Stage the package (root ``__init__.py``, ``engine/``, ``runner/``, ``addon/``, the manifest with the
    ``wheels`` and ``platforms`` of the platforms asked for) in ``build/extension``.
 3. Run Blender's own extension builder, the bl_pkg command-line tool that ships in the
    bpy wheel (``blender_ext.py build --split-platforms``), into ``dist/``, then
@@ -134,7 +134,7 @@ def stage(platforms, wheels: dict, out: Path) -> Path:
     out.mkdir(parents=True)
     shutil.copy2(ROOT / "__init__.py", out / "__init__.py")
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
-    for sub in ("engine", "addon"):
+    for sub in ("engine", "runner", "addon"):
         shutil.copytree(ROOT / sub, out / sub, ignore=ignore)
     # The build tool itself is not part of the add-on.
     (out / "addon" / "build_extension.py").unlink(missing_ok=True)

@@ -99,7 +99,8 @@ def main(argv=None) -> int:
     p.add_argument("--frames", default=DEFAULT_FRAMES, help=f"output frames A:B of the scene (scenes.build --frames) (default {DEFAULT_FRAMES})")
     p.add_argument("--size", default=DEFAULT_SIZE, help=f"render size (default {DEFAULT_SIZE})")
     args = p.parse_args(argv)
-    from . import batch, pipeline
+    from .. import runner
+    from . import batch
 
     t0 = time.monotonic()
     try:
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
                                              ["--frames", args.frames, "--size", args.size])
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return pipeline.EXIT_INTERNAL
+        return runner.EXIT_INTERNAL
     print(f"scene: {scene} ({'built in %.0f s' % build_s if built else 'cached'})")
     out = Path(args.out)
     argv = ["--video", str(scene / "main"), "--out", str(out),
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
             "--fps", f"{float(np.load(scene / 'truth.npz')['fps']):g}"]   # a folder has no frame rate
     code = batch.main(argv)
     wall = time.monotonic() - t0
-    if code != pipeline.EXIT_OK:
+    if code != runner.EXIT_OK:
         print(f"demo: the batch stopped with exit code {code}", file=sys.stderr)
         return code
     print(f"\nopen the report: {(out / 'report.html').resolve()}")

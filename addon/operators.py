@@ -6,7 +6,6 @@ Every poll is a cheap check that says why a button is disabled (``poll_message_s
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
 import bpy
@@ -21,34 +20,6 @@ from . import armature, jobs, tracks
 
 
 # ----------------------------------------------------------------------------- helpers
-def stage(module: str, name: str):
-    """The engine entry ``engine.<module>.<name>``, or None while that stage is not written."""
-    return _stage_lookup(module, name)[0]
-
-
-def _stage_lookup(module: str, name: str):
-    """``(entry or None, why not)``; an engine module that exists but fails to import says so."""
-    full = f"{__package__.rpartition('.')[0]}.engine.{module}"
-    try:
-        mod = importlib.import_module(full)
-    except ModuleNotFoundError as exc:
-        if exc.name == full:
-            return None, f"the engine stage engine/{module}.py {name}() is not available yet"
-        return None, f"engine/{module}.py cannot be imported: {exc}"
-    except Exception as exc:  # a broken stage must say so, not look like a missing one
-        return None, f"engine/{module}.py cannot be imported: {type(exc).__name__}: {exc}"
-    entry = getattr(mod, name, None)
-    return entry, "" if entry is not None else f"engine/{module}.py has no {name}() yet"
-
-
-def _need_stage(cls, module: str, name: str) -> bool:
-    entry, why = _stage_lookup(module, name)
-    if entry is None:
-        cls.poll_message_set(why)
-        return False
-    return True
-
-
 def settings_of(context):
     return context.scene.keypose
 
@@ -116,7 +87,8 @@ def analysis_inputs(context) -> dict:
 
 
 def run_analyse(inputs: dict, progress=None):
-    return stage("analyse", "analyse")(progress=progress, **inputs)
+    from ..runner.phases import analyse_video
+    return analyse_video(progress=progress, **inputs)
 
 
 # ------------------------------------------------------------------------------- clip
@@ -190,7 +162,7 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _need_setup(cls, context) and _need_stage(cls, "localise", "learn_head_feet")
+        return _need_setup(cls, context)
 
     def execute(self, context):
         s = settings_of(context)
@@ -201,13 +173,12 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
             image = src.read(setup["frame"])
             if image is None:
                 raise EngineError(f"{tracks.video_path(s.clip)}: frame {setup['frame']} cannot be decoded")
-            model = stage("localise", "learn_head_feet")(image, setup)
+            from ..engine.localise import learn_head_feet
+            learn_head_feet(image, setup)
         except EngineError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        radius = getattr(model, "head_radius", None)
-        extra = f" (head radius {radius:.1f} px)" if isinstance(radius, (int, float)) else ""
-        self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}{extra}")
+        self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}")
         return {'FINISHED'}
 
 
@@ -263,7 +234,7 @@ class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _need_setup(cls, context) and _need_stage(cls, "analyse", "analyse")
+        return _need_setup(cls, context)
 
     def prepare(self, context):
         inputs = analysis_inputs(context)
@@ -297,7 +268,7 @@ def default_figure(setup, size) -> np.ndarray:
         feet = 0.5 * (np.array(setup["l_foot"]) + np.array(setup["r_foot"]))
     else:
         head, feet = np.array([0.5 * w, 0.2 * h]), np.array([0.5 * w, 0.85 * h])
-    from . import posemath
+    from ..runner import posemath
     rest = posemath.rest_joints(default_limb_lengths())[:, :2]  # camera x, y of the rest pose
     top, bottom = rest[JOINT_NAMES.index("head")], rest[[JOINT_NAMES.index("l_ankle"), JOINT_NAMES.index("r_ankle")]].mean(0)
     scale = np.linalg.norm(feet - head) / max(np.linalg.norm(bottom - top), 1e-9)
@@ -341,8 +312,7 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _need_current_keyframe(cls, context) and _need_stage(cls, "transfer", "propose") \
-            and _need_stage(cls, "analyse", "analyse")
+        return _need_current_keyframe(cls, context)
 
     def execute(self, context):
         s = settings_of(context)
@@ -352,7 +322,8 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
             analysis = run_analyse(analysis_inputs(context))
             from ..engine.frames import open_frames
             src = open_frames(tracks.video_path(s.clip))
-            out = stage("transfer", "propose")(frame, src, analysis, ann)
+            from ..engine.transfer import propose
+            out = propose(frame, src, analysis, ann)
             have = tracks.joints_at(s.clip, frame)
         except EngineError as exc:
             self.report({'ERROR'}, str(exc))
@@ -408,7 +379,8 @@ def update_preview(context):
     depth = np.array(item.depth)
     depth = np.where(depth == 0, 1, depth)   # preview unset links as "away" (the engine insists)
     lengths = np.array(s.limb_lengths) if s.use_custom_lengths else default_limb_lengths()
-    x3, _scale = stage("lift", "lift")(joints[None], depth[None], lengths, frames=[item.frame])
+    from ..engine.lift import lift
+    x3, _scale = lift(joints[None], depth[None], lengths, frames=[item.frame])
     obj = bpy.data.objects.get(PREVIEW_NAME)
     if obj is None or obj.type != 'ARMATURE':
         obj = armature.build_armature(context, lengths, name=PREVIEW_NAME, body=False)
@@ -425,7 +397,7 @@ class KEYPOSE_OT_preview_lift(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _need_current_keyframe(cls, context) and _need_stage(cls, "lift", "lift")
+        return _need_current_keyframe(cls, context)
 
     def execute(self, context):
         try:
@@ -516,7 +488,7 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     to the weak-perspective depth that camera implies; callers that place it themselves
     (the batch, aligned to a truth) pass ``place=False``.
     """
-    from . import posemath
+    from ..runner import posemath
     s = getattr(context.scene, "keypose", None)
     parent = None
     if matrix is None and s is not None and s.main_camera is not None:
@@ -538,8 +510,8 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
 
 def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
     """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame."""
-    from . import posemath
-    from .pipeline import place_in_camera
+    from ..runner import posemath
+    from ..runner.summary import place_in_camera
     n = len(result["joints_3d"])
     cam = camera.data
     frames = start + np.arange(n)
@@ -558,7 +530,7 @@ def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
 
 
 def _cv_axes() -> np.ndarray:
-    from . import posemath
+    from ..runner import posemath
     m = np.eye(4)
     m[:3, :3] = posemath.CV_TO_BLENDER_CAMERA
     return m
@@ -596,8 +568,7 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return (_need_keyframes(cls, context) and _need_stage(cls, "analyse", "analyse")
-                and _need_stage(cls, "transfer", "transfer") and _need_stage(cls, "reconstruct", "reconstruct"))
+        return _need_keyframes(cls, context)
 
     def prepare(self, context):
         s = settings_of(context)
@@ -609,15 +580,14 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
             raise EngineError(f"keyframes without annotation: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
         out, solver, mode = str(abspath(s.result_path)), s.solver, s.key_mode
 
-        def compute(progress):
+        def compute(progress):   # the batch's own phase functions (runner.phases), on the worker thread
             from ..engine import progress as prog, results
             from ..engine.frames import open_frames
+            from ..runner.phases import reconstruct_arrays
             analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.2))
             source = open_frames(inputs["video"], fps=inputs["fps"])
-            joints_2d, conf = stage("transfer", "transfer")(source, analysis, ann, prog.scaled(progress, 0.2, 0.6))
-            result = stage("reconstruct", "reconstruct")(
-                joints_2d, conf, {"upper": analysis.upper, "lower": analysis.lower}, ann, solver=solver,
-                fps=getattr(source, "fps", None), progress=prog.scaled(progress, 0.6, 1.0))
+            result = reconstruct_arrays(source, analysis, ann, solver=solver, progress=progress,
+                                        spans=((0.2, 0.6), (0.6, 1.0)))
             results.save(out, **result)
             return result
 

@@ -15,7 +15,8 @@ import numpy as np
 from mathutils import Matrix
 
 from ..engine import EngineError
-from . import anim_compat, armature, compose, jobs, posemath, tracks
+from ..runner import compose, posemath
+from . import anim_compat, armature, jobs, tracks
 
 
 def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_start: int = 1):

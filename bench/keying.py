@@ -23,7 +23,7 @@ package.load()  # the repo as the package Blender would see
 
 def motion(n: int, seed: int = 0) -> dict:
     from scipy.spatial.transform import Rotation
-    from keypose.addon import posemath
+    from keypose.runner import posemath
     from keypose.engine import skeleton
     rng = np.random.default_rng(seed)
     t = np.linspace(0, 20 * np.pi, n)[:, None, None]
@@ -44,7 +44,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import bpy
     import keypose
-    from keypose.addon import armature, posemath
+    from keypose.addon import armature
+    from keypose.runner import posemath
     bpy.ops.wm.read_factory_settings(use_empty=True)
     keypose.register()
     result = motion(args.frames)

@@ -133,14 +133,16 @@ def clips(names=None, max_frames=None) -> list:
 def run_clip(name: str, bvh: Path, options: list, size: str, log=print) -> dict:
     """Build (or reuse) the clip's scene, run the batch on it, score it. Returns figures."""
     import numpy as np
-    from keypose.addon import batch, demo, pipeline
+    from keypose.addon import batch, demo
+    from keypose import runner
+    from keypose.runner.phases import run as run_batch
     scene_dir = OUT / "scenes" / name
     scene, build_s, built = demo.ensure_scene(bvh, scene_dir, list(options) + ["--size", size], log=log, nice=True)
-    settings = pipeline.Settings(video=scene / "main", out=OUT / "runs" / name, truth=scene / "truth.npz",
+    settings = runner.Settings(video=scene / "main", out=OUT / "runs" / name, truth=scene / "truth.npz",
                                  reference_camera=scene / "truth.npz", reference_video=scene / "reference",
                                  overwrite=True, fps=float(np.load(scene / "truth.npz")["fps"]))
-    outcome = pipeline.run(settings, progress=batch.StageProgress(), log=log, blender_steps=batch.blender_steps)
-    if outcome.code != pipeline.EXIT_OK:
+    outcome = run_batch(settings, progress=batch.StageProgress(), log=log, blender_steps=batch.blender_steps)
+    if outcome.code != runner.EXIT_OK:
         raise RuntimeError(f"{name}: batch stopped with code {outcome.code}: {outcome.message}")
     return {"scene": str(scene), "scene_build_s": build_s if built else None, "metrics": outcome.metrics,
             "headline": outcome.headline, "timings": outcome.timings}

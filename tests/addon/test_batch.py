@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from keypose.addon import batch, pipeline
+from keypose import runner
+from keypose.addon import batch
 from keypose.engine import annotations as annotations_io
 from keypose.engine.skeleton import JOINT_NAMES
 
@@ -41,7 +42,7 @@ def _run(capsys, *argv):
 
 def test_missing_video_exits_2_naming_it(tmp_path, capsys):
     code, _, err = _run(capsys, "--video", tmp_path / "nope.mp4", "--out", tmp_path / "out")
-    assert code == pipeline.EXIT_BAD_INPUT == 2
+    assert code == runner.EXIT_BAD_INPUT == 2
     assert "nope.mp4" in err and "no such video" in err
     assert not (tmp_path / "out").exists()  # nothing written for a run that cannot start
 
@@ -103,7 +104,7 @@ def test_frames_past_the_end_exit_2(tmp_path, capsys, frames_dir):
 def test_without_annotations_phase_one_writes_the_set_up_template_and_exits_3(tmp_path, capsys, frames_dir):
     out, ann = tmp_path / "out", tmp_path / "ann.json"
     code, _, err = _run(capsys, "--video", frames_dir, "--annotations", ann, "--out", out, "--frames", "2:6")
-    assert code == pipeline.EXIT_ANNOTATE == 3
+    assert code == runner.EXIT_ANNOTATE == 3
     assert str(ann) in err and "frame 2" in err
     doc = json.loads(ann.read_text())
     assert doc["format"] == "keypose-annotations" and doc["image_size"] == [64, 48]
@@ -126,7 +127,7 @@ def test_output_folder_of_another_run_exits_4_and_overwrite_keeps_annotations(tm
     ann_text = ann.read_text()
 
     code, _, err = _run(capsys, "--video", frames_dir, "--out", out, "--frames", "1:4")
-    assert code == pipeline.EXIT_OUTPUT_BUSY == 4
+    assert code == runner.EXIT_OUTPUT_BUSY == 4
     assert "--overwrite" in err and "frames [0, 3]" in err
     assert (out / "result.npz").exists()
 
@@ -316,7 +317,7 @@ def test_missing_keyframes_stop_before_reconstructing_and_are_named(e2e, tmp_pat
     ann.write_text(json.dumps(doc))
     before = (out / "result.npz").stat().st_mtime_ns
     r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)  # same run: folder reused
-    assert r.returncode == pipeline.EXIT_KEYFRAMES_MISSING == 5, r.stderr[-2000:]
+    assert r.returncode == runner.EXIT_KEYFRAMES_MISSING == 5, r.stderr[-2000:]
     assert f"frames {dropped}" in r.stderr and "Nothing was reconstructed" in r.stderr
     assert (out / "result.npz").stat().st_mtime_ns == before
     todo = annotations_io.load(out / "annotations.todo.json")
@@ -334,7 +335,7 @@ def test_phase_one_lists_the_keyframes_to_annotate(e2e, tmp_path):
     ann = tmp_path / "ann.json"
     ann.write_text(json.dumps(doc))
     r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)
-    assert r.returncode == pipeline.EXIT_ANNOTATE == 3, r.stderr[-2000:]
+    assert r.returncode == runner.EXIT_ANNOTATE == 3, r.stderr[-2000:]
     assert "Phase one done" in r.stderr and str(ann) in r.stderr
     result = results.load(out / "result.npz")
     chosen = set(int(f) for f in np.r_[result["keyframes_upper"], result["keyframes_lower"]])
@@ -355,7 +356,7 @@ def test_shared_keyframes_ask_for_no_more_frames(e2e, tmp_path):
     ann = tmp_path / "ann.json"
     ann.write_text(json.dumps(doc))
     r = _batch("--video", scene / "main", "--out", tmp_path / "run", "--annotations", ann, "--shared-keyframes")
-    assert r.returncode == pipeline.EXIT_ANNOTATE == 3, r.stderr[-2000:]
+    assert r.returncode == runner.EXIT_ANNOTATE == 3, r.stderr[-2000:]
     template = json.loads(ann.read_text())["keyframes"]
     assert 0 < len(template) <= len(per_part)
     assert all(sorted(k["parts"]) == ["lower", "upper"] for k in template)
@@ -422,7 +423,7 @@ def test_ctrl_c_exits_130(small_scene, tmp_path):
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == pipeline.EXIT_CANCELLED == 130, err[-2000:]
+    assert proc.returncode == runner.EXIT_CANCELLED == 130, err[-2000:]
     assert "cancelled" in err
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from keypose.addon import compose
+from keypose.runner import compose
 from keypose.engine.skeleton import J
 
 

@@ -34,6 +34,7 @@ def test_zip_holds_the_package_and_linux_wheels_only(built):
     names = zipfile.ZipFile(zips[0]).namelist()
     assert "__init__.py" in names and "blender_manifest.toml" in names
     assert "engine/skeleton.py" in names and "addon/operators.py" in names
+    assert "runner/phases.py" in names and "runner/providers.py" in names
     wheels = [n for n in names if n.endswith(".whl")]
     assert len(wheels) == 2 and all("manylinux" in w for w in wheels)
     assert not any("numpy" in n for n in wheels)

@@ -5,7 +5,8 @@ from scipy.spatial.transform import Rotation
 
 bpy = pytest.importorskip("bpy")
 
-from keypose.addon import anim_compat, armature, operators, posemath  # noqa: E402
+from keypose.addon import anim_compat, armature, operators  # noqa: E402
+from keypose.runner import posemath  # noqa: E402
 from keypose.engine import skeleton  # noqa: E402
 from keypose.engine.results import REST_DIRECTION  # noqa: E402
 
@@ -28,7 +29,7 @@ def constructed_result(n=60, seed=0, with_quats=False):
               "confidence": rng.uniform(0.2, 1.0, size=(n, skeleton.J))}
     if with_quats:
         # Any twist is allowed: the positions must not depend on it.
-        from keypose.addon.posemath import _swing
+        from keypose.runner.posemath import _swing
         swing = _swing(np.tile(REST_DIRECTION, (n * skeleton.L, 1)), dirs.reshape(-1, 3), np.array([0, 0, 1.0]))
         twist = Rotation.from_rotvec(REST_DIRECTION[None] * rng.uniform(-3, 3, size=(n * skeleton.L, 1)))
         result["link_quats"] = (swing * twist).as_quat(scalar_first=True).reshape(n, skeleton.L, 4)

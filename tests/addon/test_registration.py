@@ -76,19 +76,9 @@ def test_package_imports_nothing_heavy_and_uses_relative_imports():
     assert not [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     tree = ast.parse((ROOT / "addon" / "__init__.py").read_text())
     assert not [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
-    for path in (ROOT / "addon").glob("*.py"):
+    for path in [*(ROOT / "addon").glob("*.py"), *(ROOT / "runner").glob("*.py")]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 0:
                 assert node.module.split(".")[0] not in ("engine", "addon", "keypose"), f"{path.name}: {node.module}"
             if isinstance(node, ast.Import):
                 assert all(a.name.split(".")[0] not in ("engine", "addon", "keypose") for a in node.names), path.name
-
-
-def test_a_stage_that_is_not_written_disables_its_button_with_the_reason():
-    entry, why = operators._stage_lookup("no_such_stage", "run")
-    assert entry is None and why == "the engine stage engine/no_such_stage.py run() is not available yet"
-    entry, why = operators._stage_lookup("skeleton", "no_such_function")
-    assert entry is None and "no_such_function" in why
-    entry, _ = operators._stage_lookup("lift", "lift")
-    from keypose.engine.lift import lift
-    assert entry is lift

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from keypose.addon import report
+from keypose.runner import report
 from keypose.engine import EngineError
 from keypose.engine.skeleton import J
 

@@ -1,0 +1,334 @@
+"""The run's phases, without bpy: set-up, analyse, annotate, reconstruct, Blender steps, evaluate, report.
+
+:func:`run` drives the engine stages in the order the panel does (analyse, annotate,
+transfer, reconstruct, evaluate, report) and leaves what needs Blender (the keyed armature
+in ``scene.blend``, ``motion.bvh``, the verification renders) to a ``blender_steps``
+callable that :mod:`addon.batch` passes in.  Every failure the person can fix is a
+:class:`BatchError` carrying one of the documented exit codes:
+
+====  ========================================================================
+code  meaning
+====  ========================================================================
+0     done: result.npz, scene.blend, motion.bvh, verify/, report.html written
+1     internal error (a bug: the traceback is printed)
+2     bad input: missing or unreadable video, annotations, truth or camera; bad option
+3     annotations needed (phase one): the set-up marks or the keyframes are to be
+      annotated in the annotation file, whose template was written
+4     the output folder holds another run's results (use ``--overwrite``)
+5     the annotation file does not cover the keyframes this run chose; the missing
+      frames are named and ``annotations.todo.json`` lists them
+130   cancelled (Ctrl+C)
+====  ========================================================================
+
+Frame numbers in the annotation file are those of the whole video (or image folder);
+with ``--frames A:B`` the run works on rows ``0 .. B-A-1`` internally (result arrays are
+rows of the range; ``result.npz`` holds ``first_frame = A``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..engine import EngineError, annotations as annotations_io, results
+from ..engine.fileio import atomic_write_json
+from .inputs import (annotated_mask, describe_incomplete, keyframe_parts, load_annotations, load_reference_camera,
+                     load_truth, open_video, save_template, shift_frames, template)
+from .outputs import check_output_folder, clear_outputs, write_run_file
+from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, BatchError, Outcome, Settings,
+                       check_options)
+from .summary import headline_metrics, jsonable, write_keyframe_sheet, write_report
+from . import providers
+
+
+@dataclass
+class RunState:
+    """What the phases of one run hand each other (checked inputs, then the analysis)."""
+    settings: Settings
+    source: object
+    log: Callable[[str], None]
+    outcome: Outcome = field(default_factory=Outcome)
+    truth: Optional[dict] = None
+    ref_camera: Optional[dict] = None
+    ann_file: Optional[annotations_io.Annotations] = None
+    setup: Optional[dict] = None
+    setup_frame: int = 0
+    analysis: object = None
+    parts: dict = field(default_factory=dict)
+    sheet_path: object = None
+
+    @property
+    def start(self) -> int:
+        return self.source.start
+
+    def timed(self, name, fn, *args, **kw):
+        """``fn(*args, **kw)``, its seconds added to ``outcome.timings[name]``."""
+        t0 = time.monotonic()
+        try:
+            return fn(*args, **kw)
+        finally:
+            timings = self.outcome.timings
+            timings[name] = timings.get(name, 0.0) + time.monotonic() - t0
+
+
+def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
+        blender_steps: Optional[Callable] = None) -> Outcome:
+    """Run the batch: phase one (analyse, list keyframes) and, when annotated, phase two.
+
+    Parameters
+    ----------
+    settings : Settings
+    progress : ``progress(done, total, label)`` or None, handed to each stage as it is (so
+        a console shows each stage's own rate and time left)
+    log : where one-line notes go (the analysis' warnings; stderr in the batch)
+    blender_steps : ``blender_steps(result_path, settings, source, truth, ref_camera, outcome) -> dict``
+        of written paths (scene.blend, motion.bvh, verify sheet); None skips them.
+
+    Returns
+    -------
+    Outcome
+        ``code`` 0, or 3 / 5 when annotation is needed (phase one).
+
+    Raises
+    ------
+    BatchError
+        Bad input (2), busy output folder (4); engine.Cancelled when cancelled.
+    """
+    t_run = time.monotonic()
+    state = prepare(settings, log)
+    if not set_up(state):
+        return state.outcome
+    analyse_phase(state, progress)
+    ann_local = annotations_phase(state)
+    if ann_local is None:
+        return state.outcome
+    outcome = state.outcome
+    arrays = reconstruct_phase(state, ann_local, progress)
+    result_path = settings.out / "result.npz"
+    state.timed("save", results.save, result_path, **arrays)
+    outcome.paths["result"] = result_path
+    if blender_steps is not None:     # armature, BVH, verification renders
+        outcome.paths.update(blender_steps(result_path, settings, state.source, state.truth, state.ref_camera,
+                                           outcome) or {})
+    per_frame = evaluate_phase(state, result_path)
+    outcome.timings["total"] = time.monotonic() - t_run
+    outcome.headline["wall_time_s"] = outcome.timings["total"]
+    state.timed("report", write_report, settings, state.source, state.analysis, arrays, outcome, per_frame,
+                state.sheet_path)
+    outcome.paths["report"] = settings.out / "report.html"
+    write_run_file(settings, "done", headline=jsonable(outcome.headline), timings=outcome.timings)
+    return outcome
+
+
+def prepare(settings: Settings, log: Callable[[str], None] = print) -> RunState:
+    """Check every input before anything in the output folder changes, then claim the folder."""
+    check_options(settings)
+    source = open_video(settings)
+    clear = check_output_folder(settings)
+    state = RunState(settings, source, log)
+    truth = state.truth = load_truth(settings.truth, source) if settings.truth is not None else None
+    if truth is not None and "fps" in truth and settings.fps is None \
+            and abs(float(truth["fps"]) - source.fps) > 1e-3 * source.fps:
+        log(f"{settings.truth} was filmed at {float(truth['fps']):g} fps, the video is read at "
+            f"{source.fps:g} fps (pass --fps {float(truth['fps']):g} to match it)")
+    if settings.reference_camera:
+        state.ref_camera = load_reference_camera(settings.reference_camera, source)
+    state.ann_file = load_annotations(settings, source) if truth is None else None
+    if clear:
+        clear_outputs(settings.out, keep=settings.annotations)
+    settings.out.mkdir(parents=True, exist_ok=True)
+    write_run_file(settings, "started")
+    return state
+
+
+def set_up(state: RunState) -> bool:
+    """The set-up marks (video numbering in the file, local rows inside); False: template written (code 3)."""
+    settings, source, start, ann_file = state.settings, state.source, state.start, state.ann_file
+    setup_frame = state.setup_frame = start if settings.setup_frame is None else int(settings.setup_frame)
+    if not start <= setup_frame < start + len(source):
+        raise BatchError(EXIT_BAD_INPUT, f"--setup-frame {setup_frame} is outside the video range "
+                                         f"{start}..{start + len(source) - 1}")
+    if state.truth is not None:
+        from ..engine import annotate_sim
+        local_setup = annotate_sim.setup_marks(state.truth, setup_frame - start)
+        state.setup = dict(local_setup, frame=int(local_setup.get("frame", setup_frame - start)))
+    elif ann_file is not None and ann_file.setup is not None:
+        state.setup = dict(ann_file.setup, frame=int(ann_file.setup["frame"]) - start)
+        if not 0 <= state.setup["frame"] < len(source):
+            raise BatchError(EXIT_BAD_INPUT, f"{settings.annotations}: set-up frame {ann_file.setup['frame']} "
+                                             f"is outside the video range {start}..{start + len(source) - 1}")
+    else:
+        save_template(template(source, ann_file, setup_frame, None), settings.annotations, setup_frame)
+        write_run_file(settings, "annotate-setup")
+        state.outcome.code = EXIT_ANNOTATE
+        state.outcome.message = (f"Set-up needed: mark the head and both feet on frame {setup_frame} in "
+                                 f"{settings.annotations} (template written), then run the same command again.")
+        return False
+    return True
+
+
+def analyse_video(video, setup: dict, *, cache_dir, alpha: float = 0.95, T=None, beta=None, shared: bool = False,
+                  fps=None, progress=None):
+    """:func:`engine.analyse.analyse` as both the panel and the batch call it (phase one)."""
+    from ..engine.analyse import analyse
+    return analyse(video, setup, cache_dir=cache_dir, alpha=alpha, T=T, beta=beta, shared=shared,
+                   fps=fps, progress=progress)
+
+
+def analyse_phase(state: RunState, progress=None) -> None:
+    """Analysis and keyframes; the contact sheet of the keyframes to annotate."""
+    settings, source, outcome = state.settings, state.source, state.outcome
+    try:
+        analysis = state.timed("analyse", analyse_video, source, state.setup, cache_dir=settings.out / "cache",
+                               alpha=settings.alpha, T=settings.T, beta=settings.beta,
+                               shared=settings.shared_keyframes, progress=progress)
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
+    for warning in getattr(analysis, "warnings", None) or []:
+        state.log(f"analysis: {warning}")
+    state.analysis, state.parts = analysis, keyframe_parts(analysis)
+    outcome.headline.update(frames=len(source), keyframes=len(state.parts),
+                            keyframes_upper=len(analysis.upper.own_frames),
+                            keyframes_lower=len(analysis.lower.own_frames))
+    state.sheet_path = settings.out / "keyframes.png"
+    state.timed("report", write_keyframe_sheet, source, analysis, state.parts, state.sheet_path)
+    outcome.paths["keyframes"] = state.sheet_path
+
+
+def annotations_phase(state: RunState) -> Optional[annotations_io.Annotations]:
+    """The keyframes' annotations in local rows (simulated from a truth, or the file's).
+
+    Returns None with ``outcome.code`` 3 (none marked: template written) or 5 (some missing:
+    ``annotations.todo.json`` written) when the file does not cover this run's keyframes.
+    """
+    settings, source, start, outcome = state.settings, state.source, state.start, state.outcome
+    parts = state.parts
+    needed = np.array(sorted(parts), np.int64)
+    if state.truth is not None:
+        from ..engine import annotate_sim
+        ann_local = state.timed("annotate", annotate_sim.simulate, state.truth, needed,
+                                parts=[parts[int(f)] for f in needed], video=str(settings.video))
+        ann_local.setup = state.setup
+        ann_local.image_size = tuple(source.size)
+        ann_local.video = str(settings.video)
+        annotations_io.save(shift_frames(ann_local, start), settings.annotations)
+    else:
+        ann_local = shift_frames(state.ann_file if state.ann_file is not None else annotations_io.Annotations(),
+                                 -start)
+        complete = set(int(f) for f in np.asarray(ann_local.frames)[annotated_mask(ann_local, complete=True)])
+        missing = [int(f) for f in needed if int(f) not in complete]
+        if missing:
+            _ask_for_keyframes(state, ann_local, needed, missing)
+            return None
+        if ann_local.setup is None:
+            ann_local.setup = state.setup
+    outcome.headline["annotated_share"] = len(needed) / len(source)
+    return ann_local
+
+
+def _ask_for_keyframes(state: RunState, ann_local, needed, missing) -> None:
+    """Write the template (code 3, nothing marked yet) or the to-do list (code 5) of ``missing``."""
+    settings, source, start, outcome = state.settings, state.source, state.start, state.outcome
+    marked = set(int(f) for f in np.asarray(ann_local.frames)[annotated_mask(ann_local)])
+    todo = {f + start: state.parts[f] for f in missing}
+    shown = ", ".join(str(f) for f in list(todo)[:30]) + (" ..." if len(todo) > 30 else "")
+    sheet_path = state.sheet_path
+    if not marked:
+        save_template(template(source, state.ann_file, state.setup_frame, todo), settings.annotations,
+                      state.setup_frame)
+        write_run_file(settings, "annotate-keyframes", keyframes=[int(f) for f in todo])
+        outcome.code = EXIT_ANNOTATE
+        outcome.message = (f"Phase one done: {len(needed)} keyframes of {len(source)} frames to annotate "
+                           f"(frames {shown}); contact sheet {sheet_path}; mark their joints and depth "
+                           f"flags in {settings.annotations} (template written), then run the same "
+                           f"command again.")
+        return
+    todo_path = settings.out / "annotations.todo.json"
+    save_template(template(source, state.ann_file, state.setup_frame, todo), todo_path, state.setup_frame)
+    write_run_file(settings, "annotate-keyframes", keyframes=[int(f) for f in todo])
+    outcome.code = EXIT_KEYFRAMES_MISSING
+    partial = [f for f in missing if f in marked]
+    detail = (f" Partly annotated: {describe_incomplete(ann_local, partial, start)}." if partial else "")
+    outcome.message = (f"{settings.annotations} does not fully annotate {len(missing)} of the {len(needed)} "
+                       f"keyframes this run chose: frames {shown}.{detail} Nothing was reconstructed. "
+                       f"{todo_path} lists them beside your annotations (contact sheet {sheet_path}).")
+
+
+def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", joints_2d: str = "transfer",
+                       progress=None, spans=None, timed=None) -> dict:
+    """Phase two, as both the panel and the batch run it: 2D joints on every frame, then 3D.
+
+    Parameters
+    ----------
+    source : FrameSource of the run (``source.start`` is written as ``first_frame``)
+    analysis : engine.analyse.Analysis of the same source
+    annotations : Annotations in the run's rows (keyframes complete)
+    solver : refinement solver of :func:`engine.reconstruct.reconstruct`
+    joints_2d : name of the 2D-joint provider (:mod:`runner.providers`)
+    progress : ``progress(done, total, label)`` or None
+    spans : ``((a, b), (c, d))``: the share of ``progress`` given to the 2D joints and to the
+        3D (the panel's single bar), or None to hand ``progress`` to each as it is
+    timed : ``timed(name, fn, *args, **kw)`` (the batch's per-stage seconds) or None
+
+    Returns
+    -------
+    dict of the ``result.npz`` arrays (:mod:`engine.results`), with ``joints_2d``,
+    ``confidence``, ``annotated_frames``, ``limb_lengths``, ``fps``, ``first_frame``,
+    ``keyframes_upper``/``lower`` and ``assign_upper``/``lower``.
+
+    Raises
+    ------
+    EngineError
+        Bad annotations or an unknown provider, naming what is wrong.
+    """
+    from ..engine import progress as prog
+    from ..engine.reconstruct import reconstruct
+    provide = providers.get(joints_2d)
+    timed = timed or (lambda name, fn, *args, **kw: fn(*args, **kw))
+    p2d, p3d = (progress, progress) if spans is None else (prog.scaled(progress, *spans[0]),
+                                                             prog.scaled(progress, *spans[1]))
+    points, confidence = timed("transfer", provide, source, analysis, annotations, progress=p2d)
+    result = timed("reconstruct", reconstruct, points, confidence, {"upper": analysis.upper, "lower": analysis.lower},
+                   annotations, solver=solver, fps=source.fps, progress=p3d)
+    arrays = dict(result)
+    arrays.setdefault("joints_2d", points)
+    arrays.setdefault("confidence", confidence)
+    arrays.setdefault("annotated_frames", np.asarray(annotations.frames, np.int64))
+    arrays.setdefault("limb_lengths", annotations.lengths())
+    arrays["fps"] = np.float64(source.fps)
+    arrays["first_frame"] = np.int64(source.start)
+    for part in ("upper", "lower"):
+        ks = getattr(analysis, part)
+        arrays.setdefault(f"keyframes_{part}", np.asarray(ks.frames, np.int64))
+        arrays.setdefault(f"assign_{part}", np.asarray(ks.assign, np.int64))
+    return arrays
+
+
+def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
+    """:func:`reconstruct_arrays` for the batch: engine errors become exit code 2."""
+    try:
+        return reconstruct_arrays(state.source, state.analysis, ann_local, solver=state.settings.solver,
+                                  joints_2d=state.settings.joints_2d, progress=progress, timed=state.timed)
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, f"reconstruction: {exc}") from None
+
+
+def evaluate_phase(state: RunState, result_path) -> dict:
+    """Score ``result.npz`` against the truth (``metrics.json``); per-frame PA-MPJPE for the report."""
+    per_frame = {}
+    truth, outcome = state.truth, state.outcome
+    if truth is None:
+        return per_frame
+    from ..engine import evaluate as evaluate_mod, metrics
+    loaded = results.load(result_path)
+    outcome.metrics = state.timed("evaluate", evaluate_mod.evaluate, truth, loaded)
+    atomic_write_json(state.settings.out / "metrics.json", jsonable(outcome.metrics))
+    outcome.paths["metrics"] = state.settings.out / "metrics.json"
+    per_frame["refined"] = np.nanmean(metrics.pa_mpjpe(loaded["joints_3d"], truth["joints_cam"]), axis=1)
+    if "initial_joints_3d" in loaded:
+        per_frame["keyframe interpolation only"] = np.nanmean(
+            metrics.pa_mpjpe(loaded["initial_joints_3d"], truth["joints_cam"]), axis=1)
+    outcome.headline.update(headline_metrics(outcome.metrics, per_frame))
+    return per_frame

@@ -1,0 +1,155 @@
+"""What a run shows: headline figures, the keyframe contact sheet, report.html, placements.
+
+The placements put the reconstruction where a camera sees it (the verification render and
+the keyed armature of ``scene.blend``); ``result.npz`` keeps the engine's own numbers.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..engine import EngineError
+from .settings import Outcome, Settings
+
+
+def headline_metrics(m: dict, per_frame: dict) -> dict:
+    """The figures the demo prints, from :func:`engine.evaluate.evaluate`'s dict."""
+    out = {}
+    for want, key in (("pa_mpjpe_mm", "pa_mpjpe_mm"), ("mpjpe_mm", "mpjpe_mm"), ("pck_10", "pck_10"),
+                      ("reference_view_error", "ref_error_height")):
+        if isinstance(m.get(key), (int, float)):
+            out[want] = float(m[key])
+    if "keyframe interpolation only" in per_frame:
+        out["pa_mpjpe_interpolation_mm"] = float(np.nanmean(per_frame["keyframe interpolation only"]))
+    return out
+
+
+def jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return None if not np.isfinite(obj) else float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+# ------------------------------------------------------------------------------ pictures
+def write_keyframe_sheet(source, analysis, parts: dict, path: Path) -> Path:
+    """Contact sheet of every keyframe to annotate (both parts), captioned with its video frame.
+
+    Drawn by :func:`engine.pictures.contact_sheet`, the same picture the panel shows.
+    """
+    from ..engine import pictures
+    frames = np.array(sorted(parts), np.int64)
+    loc = analysis.localisation
+    # The picture numbers frames from the run's first; captions add the video's own number
+    # when the run is a sub-range, and which part chose the keyframe.
+    which = {("upper",): "upper", ("lower",): "lower"}
+    captions = [(f"v{int(f) + source.start} " if source.start else "") + which.get(tuple(parts[int(f)]), "both")
+                for f in frames]
+    pictures.contact_sheet(source, frames, np.asarray(loc.head), np.asarray(loc.feet), path, captions=captions)
+    return path
+
+
+def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Outcome,
+                 per_frame: dict, sheet_path: Path) -> Path:
+    """``report.html`` from what the run holds."""
+    from . import report
+    pics = {k: Path(v) for k, v in (getattr(analysis, "pictures", None) or {}).items() if Path(v).exists()}
+    matrices = {f"{part} body D": pics[f"matrix_{part}"] for part in ("upper", "lower") if f"matrix_{part}" in pics}
+    occurrence = {f"{part} body ({len(getattr(analysis, part).frames)} keyframes)": pics[f"occurrence_{part}"]
+                  for part in ("upper", "lower") if f"occurrence_{part}" in pics}
+    sheets = {"keyframes annotated, both parts": sheet_path} if sheet_path.exists() else {}
+    h = outcome.headline
+    headline = {"video": str(settings.video), "frames": f"{h.get('frames')} (from video frame {source.start})",
+                "keyframes annotated": f"{h.get('keyframes')} (upper {h.get('keyframes_upper')}, lower "
+                                       f"{h.get('keyframes_lower')}), {100 * h.get('annotated_share', 0):.2f}% of frames"}
+    if "pa_mpjpe_mm" in h:
+        headline["PA-MPJPE"] = f"{h['pa_mpjpe_mm']:.1f} mm"
+    if "pa_mpjpe_interpolation_mm" in h:
+        headline["PA-MPJPE of the keyframe interpolation alone"] = f"{h['pa_mpjpe_interpolation_mm']:.1f} mm"
+    if "mpjpe_mm" in h:
+        headline["sequence MPJPE (one scale, pelvis aligned)"] = f"{h['mpjpe_mm']:.1f} mm"
+    if "reference_view_error" in h:
+        headline["reference-view error"] = f"{h['reference_view_error']:.4f} of the person's height"
+    headline["wall time"] = f"{h.get('wall_time_s', 0):.1f} s  (" + ", ".join(
+        f"{k} {v:.1f}" for k, v in outcome.timings.items() if k != "total") + ")"
+    headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
+                           f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, "
+                           f"{'one keyframe set for both parts' if settings.shared_keyframes else 'keyframes per part'}, "
+                           f"solver {settings.solver}")
+    for name, p in sorted(outcome.paths.items()):
+        headline[f"file: {name}"] = str(Path(p).resolve())
+    notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
+    verify = outcome.paths.get("verify_sheet")
+    return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
+                               headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
+                               per_frame_error=per_frame or None,
+                               annotated_frames=np.asarray(arrays.get("annotated_frames", [])),
+                               confidence=arrays.get("confidence"),
+                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes)
+
+
+# ------------------------------------------------------------------------------ reference camera
+def place_at_truth(result: dict, truth: dict) -> np.ndarray:
+    """The reconstruction as the reference-view error sees it: one global scale, true pelvis.
+
+    The same alignment :func:`engine.evaluate.evaluate` uses for ``ref_error_height``
+    (:func:`engine.metrics.global_scale`, pelvis at the truth's in every frame), so the
+    verification render shows exactly what that figure measures.
+
+    Returns
+    -------
+    ndarray of shape (N, J, 3), the main camera's frame, metres
+    """
+    from ..engine import metrics
+    from ..engine.skeleton import ROOT
+    x3 = np.asarray(result["joints_3d"], float)
+    cam = np.asarray(truth["joints_cam"], float)
+    scale = metrics.global_scale(x3, cam)
+    return scale * metrics.root_relative(x3) + cam[:, ROOT:ROOT + 1]
+
+
+def place_in_camera(result: dict, K: np.ndarray) -> np.ndarray:
+    """The reconstruction moved to where the main camera sees the person.
+
+    The result is orthographic: pixel = ``scale * (X, Y) + principal_point``, depth only
+    relative.  Read as weak perspective through the main camera's ``K``, the person stands
+    at depth ``Z = f / scale`` and the image offset of the principal point from ``K``'s
+    centre is ``(pp - c) / scale`` in the same units; joints keep their relative depths.
+    That puts the armature in front of the main camera, where a reference camera that
+    looks at the person sees it (the verification render); shape and rotations are unchanged.
+
+    Parameters
+    ----------
+    result : dict with ``joints_3d (N, J, 3)``, ``scale (N,)``, ``principal_point (2,)``
+    K : ndarray of shape (N, 3, 3) or (3, 3), the main camera's intrinsics per frame
+
+    Returns
+    -------
+    ndarray of shape (N, J, 3), the main camera's frame (OpenCV axes), units of the limb lengths
+    """
+    from ..engine.skeleton import ROOT
+    x3 = np.asarray(result["joints_3d"], float)
+    n = x3.shape[0]
+    K = np.broadcast_to(np.asarray(K, float), (n, 3, 3))
+    s = np.asarray(result["scale"], float).reshape(n)
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise EngineError("result: scale must be positive and finite to place it in the camera")
+    pp = np.asarray(result.get("principal_point", K[0, :2, 2]), float).reshape(2)
+    f = 0.5 * (K[:, 0, 0] + K[:, 1, 1])
+    offset = np.empty((n, 3))
+    offset[:, :2] = (pp[None] - K[:, :2, 2]) / s[:, None]
+    offset[:, 2] = f / s - x3[:, ROOT, 2]
+    return x3 + offset[:, None, :]
+
+
+
