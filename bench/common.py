@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import EngineError
-from engine.evaluate import load_truth
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import EngineError
+from keypose.engine.evaluate import load_truth
 
 REPO = Path(__file__).resolve().parents[1]
 

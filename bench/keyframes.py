@@ -33,7 +33,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench.common import LoopedFrames  # noqa: E402
-from engine import skeleton  # noqa: E402
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import skeleton  # noqa: E402
 
 
 def aligned_truth(joints_2d: np.ndarray, feet_2d: np.ndarray):
@@ -111,9 +112,9 @@ def _maxrss_mb() -> float:
 
 
 def _load(scene: Path):
-    from engine.analyse import localisation_from_points
-    from engine.annotate_sim import setup_marks
-    from engine.frames import open_frames
+    from keypose.engine.analyse import localisation_from_points
+    from keypose.engine.annotate_sim import setup_marks
+    from keypose.engine.frames import open_frames
 
     truth = dict(np.load(scene / "truth.npz"))
     src = open_frames(scene / "main", fps=float(truth["fps"]))
@@ -123,7 +124,7 @@ def _load(scene: Path):
 
 def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> dict:
     """Figures (a) and (b) on one scene; flat dict."""
-    from engine.analyse import analyse
+    from keypose.engine.analyse import analyse
 
     scene = Path(scene)
     truth, src, setup, truth_loc = _load(scene)
@@ -171,11 +172,11 @@ def quality(scene, localise: str = "engine", alpha: float = 0.95, log=print) -> 
 
 def speed(scene, loop: int = 1, alpha: float = 0.95, log=print) -> dict:
     """Per-frame feature ms, matrix seconds (and growth), selection, end-to-end, memory."""
-    from engine.analyse import analyse, localisation_from_points
-    from engine.distance import combine, directed_sums, smooth
-    from engine.edgels import EdgelSet, extract_edgels
-    from engine.keyframes import choose_beta, select_keyframes
-    from engine.regions import learn_regions
+    from keypose.engine.analyse import analyse, localisation_from_points
+    from keypose.engine.distance import combine, directed_sums, smooth
+    from keypose.engine.edgels import EdgelSet, extract_edgels
+    from keypose.engine.keyframes import choose_beta, select_keyframes
+    from keypose.engine.regions import learn_regions
 
     truth, src, setup, _ = _load(Path(scene))
     N = len(src)

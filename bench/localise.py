@@ -24,10 +24,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from engine import localise as L  # noqa: E402
-from engine.annotate_sim import setup_marks  # noqa: E402
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import localise as L  # noqa: E402
+from keypose.engine.annotate_sim import setup_marks  # noqa: E402
 from bench.common import LoopedFrames  # noqa: E402
-from engine.frames import open_frames  # noqa: E402
+from keypose.engine.frames import open_frames  # noqa: E402
 
 DEFAULT_SCENE = ROOT / "out" / "scenes" / "cmu_002_07_300"
 

@@ -10,8 +10,9 @@ import argparse
 import numpy as np
 
 from bench.common import load_scene, machine, markdown_table, peak_rss_mb, timed
-from engine import skeleton
-from engine.evaluate import evaluate
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import skeleton
+from keypose.engine.evaluate import evaluate
 
 
 def tiled(truth: dict, times: int) -> dict:

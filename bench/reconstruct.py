@@ -31,11 +31,12 @@ import numpy as np
 ROOT_DIR = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT_DIR))
 
-from engine import annotate_sim, keyframes as kf, metrics  # noqa: E402
-from engine.annotations import Annotations  # noqa: E402
-from engine.limb_lengths import estimate_from_2d  # noqa: E402
-from engine.reconstruct import reconstruct  # noqa: E402
-from engine.skeleton import (J, JOINT_INDEX, LINK_NAMES, LOWER_BODY, ROOT, UPPER_BODY,  # noqa: E402
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import annotate_sim, keyframes as kf, metrics  # noqa: E402
+from keypose.engine.annotations import Annotations  # noqa: E402
+from keypose.engine.limb_lengths import estimate_from_2d  # noqa: E402
+from keypose.engine.reconstruct import reconstruct  # noqa: E402
+from keypose.engine.skeleton import (J, JOINT_INDEX, LINK_NAMES, LOWER_BODY, ROOT, UPPER_BODY,  # noqa: E402
                              bone_lengths, default_limb_lengths)
 
 
@@ -98,7 +99,7 @@ def from_run(run_dir, truth_path, lengths_list, seed=0):
     """Re-run the 3D stage on a batch run's own inputs (its transfer 2D, keyframes, annotations)
     and on controlled substitutes, to see which input limits the refinement: the truth's 2D
     with independent noise, and a perfect transfer that carries the keyframes' click errors."""
-    from engine import annotations as annotations_io
+    from keypose.engine import annotations as annotations_io
     run = Path(run_dir)
     res0 = dict(np.load(run / "result.npz"))
     truth = dict(np.load(truth_path))

@@ -23,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import annotate_sim, transfer as T
-from engine.edgels import body_transform, extract_edgels
+import bench  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import annotate_sim, transfer as T
+from keypose.engine.edgels import body_transform, extract_edgels
 from bench.common import LoopedFrames
-from engine.frames import open_frames
-from engine.keyframes import select_keyframes
-from engine.regions import learn_regions
-from engine.skeleton import JOINT_INDEX, LOWER_BODY, UPPER_BODY, J
+from keypose.engine.frames import open_frames
+from keypose.engine.keyframes import select_keyframes
+from keypose.engine.regions import learn_regions
+from keypose.engine.skeleton import JOINT_INDEX, LOWER_BODY, UPPER_BODY, J
 
 
 def truth_distance(joints_2d, head, feet, ids) -> np.ndarray:
@@ -43,7 +44,7 @@ def truth_distance(joints_2d, head, feet, ids) -> np.ndarray:
 
 
 def tile(kset, loops, n):
-    from engine.keyframes import KeyframeSet
+    from keypose.engine.keyframes import KeyframeSet
     return KeyframeSet(frames=kset.frames, assign=np.tile(kset.assign, loops), well=np.tile(kset.well, loops),
                        interp=np.tile(kset.interp, loops), beta=kset.beta, cost=kset.cost)
 
@@ -103,7 +104,7 @@ def bench(args, log=print) -> dict:
     setup = annotate_sim.setup_marks(truth, 0)
 
     if args.keyframes == "analysis":
-        from engine.analyse import analyse, localisation_from_points
+        from keypose.engine.analyse import analyse, localisation_from_points
         given = None
         if args.loc == "truth":
             given = localisation_from_points(t2d[:, JOINT_INDEX["head"]], truth["feet_2d"], src.size)
@@ -115,7 +116,7 @@ def bench(args, log=print) -> dict:
         D = {p: np.asarray(an.matrices[p]["D"]) for p in ("upper", "lower")}
     else:
         if args.loc == "localise":
-            from engine.localise import localise
+            from keypose.engine.localise import localise
             loc = localise(src, setup)
             head, feet = loc.head.astype(float), loc.feet.astype(float)
         else:

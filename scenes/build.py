@@ -35,8 +35,9 @@ if str(ROOT) not in sys.path:          # run as ``blender -P scenes/build.py``
 
 import numpy as np  # noqa: E402
 
-from engine import fileio, skeleton  # noqa: E402
-from engine.progress import ConsoleProgress, report  # noqa: E402
+import scenes  # noqa: E402,F401  (loads the repository as ``keypose``: one engine per process)
+from keypose.engine import fileio, skeleton  # noqa: E402
+from keypose.engine.progress import ConsoleProgress, report  # noqa: E402
 from scenes import cameras  # noqa: E402
 from scenes.bvh_map import SceneError, choose_table, read_bvh_info, sha1_of  # noqa: E402
 

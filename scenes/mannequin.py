@@ -16,7 +16,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from engine import skeleton
+from keypose.engine import skeleton
 from scenes import palette as P
 from scenes.palette import COLOURS, srgb_to_linear
 
