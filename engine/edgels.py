@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import EngineError
+from .geometry import unit_segment_similarity
 from .regions import RegionModel, head_feet_distance, label_regions, part_of
 
 SAMPLES_PER_HEIGHT = 48
@@ -108,8 +109,7 @@ def body_transform(head, feet) -> np.ndarray:
     n2 = ux * ux + uy * uy
     if n2 < 1.0:
         raise EngineError(f"body transform: head {head.tolist()} and feet midpoint {mid.tolist()} coincide")
-    M = np.array([[uy, -ux], [ux, uy]]) / n2  # M @ (mid - head) = (0, 1)
-    return np.hstack([M, (-M @ head)[:, None]])
+    return unit_segment_similarity(head, ux, uy, n2)
 
 
 def contour_edgels(mask: np.ndarray, spacing: float):

@@ -29,13 +29,13 @@ reconstruction uses the image centre), and the projection is ``pixel = scale * (
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from . import EngineError
+from .geometry import fit_similarity, hemisphere_continuous  # noqa: F401  (fit_similarity: public here too)
 from .lift import forward_kinematics, link_directions
 from .results import REST_DIRECTION
 from .skeleton import L, LINKS, LOWER_BODY, ROOT, UPPER_BODY
@@ -133,71 +133,7 @@ def link_quaternions(joints_3d: np.ndarray) -> np.ndarray:
     rot = minimal_rotation(rot.apply(np.tile(REST_DIRECTION, (n * L, 1))), d.reshape(-1, 3)) * rot
     quats = rot.as_quat(scalar_first=True).reshape(n, L, 4)
     # q and -q are one rotation; keep neighbours in one hemisphere for per-channel F-curves.
-    flip = np.sum(quats[1:] * quats[:-1], axis=-1) < 0
-    sign = np.concatenate([np.ones((1, L)), np.where(np.cumsum(flip, axis=0) % 2 == 1, -1.0, 1.0)])
-    return quats * sign[..., None]
-
-
-def fit_similarity(src: np.ndarray, dst: np.ndarray, weight: np.ndarray, rotation: bool = True,
-                   iterations: int = 3):
-    """Robust weighted 2D similarity (or scale + translation) from ``src`` to ``dst`` per frame.
-
-    Least squares in complex form ``dst ~ a * src + b``, reweighted with Huber weights whose
-    scale is the frame's own median residual, so a few bad joints do not drag the fit.
-
-    Parameters
-    ----------
-    src, dst : ndarray of shape (N, P, 2)
-        Points; NaN allowed where ``weight`` is 0.
-    weight : ndarray of shape (N, P)
-        Non-negative weights (confidence); 0 = missing.
-    rotation : bool
-        True: ``a`` complex (scale and rotation); False: ``a`` real (scale only).
-    iterations : int
-        Reweighting passes after the first fit.
-
-    Returns
-    -------
-    a : ndarray of shape (N,), complex
-    b : ndarray of shape (N,), complex
-    residual : ndarray of shape (N, P)
-        ``|a src + b - dst|``; NaN where the weight is 0.
-    ok : ndarray of shape (N,), bool
-        At least two weighted, distinct points; elsewhere ``a = 1, b = 0``.
-    """
-    w0 = np.where(np.isfinite(src).all(-1) & np.isfinite(dst).all(-1), np.asarray(weight, float), 0.0)
-    w0 = np.clip(np.nan_to_num(w0), 0.0, None)
-    zs = np.nan_to_num(src[..., 0] + 1j * src[..., 1]) * (w0 > 0)
-    zd = np.nan_to_num(dst[..., 0] + 1j * dst[..., 1]) * (w0 > 0)
-    w = w0.copy()
-    a = np.ones(len(zs), complex)
-    b = np.zeros(len(zs), complex)
-    ok = np.zeros(len(zs), bool)
-    for it in range(iterations + 1):
-        sw = w.sum(1)
-        safe = np.maximum(sw, 1e-300)
-        ms = (w * zs).sum(1) / safe
-        md = (w * zd).sum(1) / safe
-        cs = zs - ms[:, None]
-        cd = zd - md[:, None]
-        den = (w * np.abs(cs) ** 2).sum(1)
-        num = (w * np.conj(cs) * cd).sum(1)
-        if not rotation:
-            num = num.real
-        ok = ((w0 > 0).sum(1) >= 2) & (den > 1e-12 * np.maximum(sw, 1e-300))
-        a = np.where(ok, num / np.maximum(den, 1e-300), 1.0)
-        b = np.where(ok, md - a * ms, 0.0)
-        r = np.abs(a[:, None] * zs + b[:, None] - zd)
-        if it == iterations:
-            break
-        valid = w0 > 0
-        with warnings.catch_warnings():  # frames with no point at all: median is NaN, handled below
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(np.where(valid, r, np.nan), axis=1, keepdims=True)
-        c = 1.345 * 1.4826 * np.maximum(np.nan_to_num(med), 1e-9)
-        w = w0 * np.minimum(1.0, c / np.maximum(r, 1e-300))
-    residual = np.where(w0 > 0, r, np.nan)
-    return a, b, residual, ok
+    return hemisphere_continuous(quats, positive_first=False)
 
 
 def _runs(well: np.ndarray, assign: np.ndarray) -> np.ndarray:

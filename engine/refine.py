@@ -57,7 +57,7 @@ from scipy.linalg import solveh_banded
 from scipy.signal import butter, sosfiltfilt
 
 from . import EngineError
-from .interpolate import fit_similarity
+from .geometry import fit_similarity
 from .lift import check_lengths, forward_kinematics, link_directions
 from .progress import report
 from .skeleton import J, JOINT_NAMES, L, LINKS, ROOT

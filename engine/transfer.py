@@ -48,6 +48,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import EngineError
+from .geometry import apply_affine, segment_similarity
 from .progress import report
 from .skeleton import J, LINKS, LOWER_BODY, UPPER_BODY, L
 
@@ -127,14 +128,7 @@ def align_head_feet(head_a, feet_a, head_b, feet_b) -> Optional[np.ndarray]:
         return None
     if np.hypot(*va) < MIN_HEIGHT_PX or np.hypot(*vb) < MIN_HEIGHT_PX:
         return None
-    z = complex(*vb) / complex(*va)  # scale and rotation as one complex number
-    M = np.array([[z.real, -z.imag], [z.imag, z.real]])
-    return np.hstack([M, (b0 - M @ a0)[:, None]])
-
-
-def apply_affine(A: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``points (..., 2)`` mapped by ``A (2, 3)``."""
-    return points @ A[:, :2].T + A[:, 2]
+    return segment_similarity(a0, a1, b0, b1)
 
 
 def _scale(A: np.ndarray) -> float:

@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..engine import EngineError
+from ..engine.geometry import hemisphere_continuous  # noqa: F401  (the add-on's keys use it from here)
 from ..engine.results import REST_DIRECTION
 from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, LINKS, L  # noqa: F401
 
@@ -125,31 +126,6 @@ def local_bone_quats(link_quats: np.ndarray) -> np.ndarray:
     basis = np.swapaxes(B, -1, -2)[None] @ Bp[None] @ np.swapaxes(Fp, -1, -2) @ F
     out = Rotation.from_matrix(basis.reshape(-1, 3, 3)).as_quat(scalar_first=True).reshape(n, L, 4)
     return hemisphere_continuous(out)
-
-
-def hemisphere_continuous(quats: np.ndarray) -> np.ndarray:
-    """Flip signs so consecutive quaternions of each track have a non-negative dot product.
-
-    ``q`` and ``-q`` are the same rotation, but Blender interpolates each quaternion
-    component separately, so a sign change between keys sweeps the long way round.
-
-    Parameters
-    ----------
-    quats : ndarray of shape (N, ..., 4)
-
-    Returns
-    -------
-    ndarray of shape (N, ..., 4)
-        Same rotations; the first frame keeps w >= 0.
-    """
-    q = np.array(quats, float, copy=True)
-    if q.shape[0] == 0:
-        return q
-    q[0] *= np.where(q[0, ..., :1] < 0, -1.0, 1.0)
-    dots = np.einsum("t...i,t...i->t...", q[1:], q[:-1])
-    flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
-    q[1:] *= flips[..., None]
-    return q
 
 
 def rest_joints(lengths: np.ndarray) -> np.ndarray:
