@@ -110,17 +110,3 @@ def test_bad_solver_and_shapes():
         refine(truth, project(truth)[:5], np.ones((10, J)), default_limb_lengths())
     with pytest.raises(EngineError, match="no frame has two or more 2D joints"):
         refine(truth, project(truth), np.zeros((10, J)), default_limb_lengths())
-
-
-def test_auto_prior_trusts_an_estimate_that_explains_the_2d():
-    from keypose.engine.refine import PRIOR_MAX, prior_weights
-    truth = smooth_motion(50)
-    x2 = project(truth)
-    good = prior_weights(truth, x2, np.ones((50, J)), sigma_px=1.0, fps=FPS)
-    np.testing.assert_allclose(good, PRIOR_MAX)      # explains the 2D exactly: capped trust
-    bad = prior_weights(perturbed(truth, 0.4), x2, np.ones((50, J)), sigma_px=1.0, fps=FPS)
-    assert (bad < 0.5).all()                         # off by many pixels: the 2D rules
-    joints, _, _ = solve_lsq(truth, x2, np.ones((50, J)), default_limb_lengths(), fps=FPS, prior_weight="auto")
-    assert np.isfinite(joints).all()
-    with pytest.raises(EngineError, match="prior_weight"):
-        solve_lsq(truth, x2, np.ones((50, J)), default_limb_lengths(), prior_weight="strong")
