@@ -3,6 +3,9 @@
 Long ones (find keyframes, reconstruct, render verification) are :class:`jobs.JobOperator`
 s: modal with progress and Esc in the UI, blocking from Python and in ``blender -b``.
 Every poll is a cheap check that says why a button is disabled (``poll_message_set``).
+
+The annotation operators live in :mod:`addon.annotate_ops`, the shared checks in
+:mod:`addon.opsupport`; :data:`CLASSES` lists them all.
 """
 from __future__ import annotations
 
@@ -10,85 +13,19 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy.props import EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
+from . import armature, jobs, tracks
 from ..engine import EngineError
 from ..engine.annotations import SETUP_MARKS
-from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, default_limb_lengths
-from . import armature, jobs, tracks
-
-
-# ----------------------------------------------------------------------------- helpers
-def settings_of(context):
-    return context.scene.keypose
-
-
-def _need_clip(cls, context) -> bool:
-    s = getattr(context.scene, "keypose", None)
-    if s is None or s.clip is None:
-        cls.poll_message_set("pick the video clip first (Keypose > Clip)")
-        return False
-    return True
-
-
-def _need_setup(cls, context) -> bool:
-    if not _need_clip(cls, context):
-        return False
-    clip = settings_of(context).clip
-    names = [tracks.setup_track_name(m) for m in SETUP_MARKS]
-    if any(tracks._tracks(clip).get(n) is None for n in names):
-        cls.poll_message_set("place the set-up marks first (Set-up > Create set-up tracks)")
-        return False
-    return True
-
-
-def _need_keyframes(cls, context) -> bool:
-    if not _need_clip(cls, context):
-        return False
-    if not len(settings_of(context).keyframes):
-        cls.poll_message_set("find the keyframes first (Analyse > Find keyframes)")
-        return False
-    return True
-
-
-def _need_armature(cls) -> bool:
-    if bpy.data.objects.get(armature.ARMATURE_NAME) is None:
-        cls.poll_message_set("reconstruct or load a result first")
-        return False
-    return True
-
-
-def current_frame(context) -> int:
-    """Engine frame shown now (the scene frame mapped through the clip)."""
-    s = settings_of(context)
-    return tracks.scene_to_engine_frame(s.clip, context.scene.frame_current)
-
-
-def abspath(path: str) -> Path:
-    return Path(bpy.path.abspath(path)).resolve()
-
-
-def _setup_or_error(clip, settings) -> dict:
-    setup = tracks.read_setup(clip, settings)
-    if setup is None:
-        raise EngineError(f"the set-up marks (head, l_foot, r_foot) must all be placed on frame {settings.setup_frame}")
-    return setup
-
-
-def analysis_inputs(context) -> dict:
-    """Keyword arguments of ``engine.analyse.analyse`` from the settings (main thread only)."""
-    s = settings_of(context)
-    tracks.clip_size(s.clip)
-    return dict(video=str(tracks.video_path(s.clip)), setup=_setup_or_error(s.clip, s),
-                cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha, shared=s.shared_keyframes,
-                T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta,
-                fps=tracks.clip_fps(s.clip, context.scene))
-
-
-def run_analyse(inputs: dict, progress=None):
-    from ..runner.phases import analyse_video
-    return analyse_video(progress=progress, **inputs)
+from .annotate_ops import PREVIEW_NAME  # noqa: F401  (the preview armature's name)
+from .annotate_ops import (
+    KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations,
+    KEYPOSE_OT_preview_lift, KEYPOSE_OT_propose_joints, KEYPOSE_OT_reset_lengths, KEYPOSE_OT_toggle_depth)
+from .opsupport import (
+    _need_armature, _need_clip, _need_keyframes, _need_setup, _setup_or_error, abspath, analysis_inputs,
+    current_frame, run_analyse, settings_of)
 
 
 # ------------------------------------------------------------------------------- clip
@@ -239,241 +176,6 @@ class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
     def prepare(self, context):
         inputs = analysis_inputs(context)
         return jobs.Job("Find keyframes", lambda progress: run_analyse(inputs, progress), apply_analysis)
-
-
-# --------------------------------------------------------------------------- annotate
-def _current_item(context):
-    s = settings_of(context)
-    frame = current_frame(context)
-    for it in s.keyframes:
-        if it.frame == frame:
-            return it
-    return None
-
-
-def _need_current_keyframe(cls, context) -> bool:
-    if not _need_keyframes(cls, context):
-        return False
-    if _current_item(context) is None:
-        cls.poll_message_set("go to a keyframe first (pick one in the keyframe list)")
-        return False
-    return True
-
-
-def default_figure(setup, size) -> np.ndarray:
-    """(J, 2) a standing stick figure spanning the set-up head-to-feet height, for dragging."""
-    w, h = size
-    if setup is not None:
-        head = np.array(setup["head"])
-        feet = 0.5 * (np.array(setup["l_foot"]) + np.array(setup["r_foot"]))
-    else:
-        head, feet = np.array([0.5 * w, 0.2 * h]), np.array([0.5 * w, 0.85 * h])
-    from ..runner import posemath
-    rest = posemath.rest_joints(default_limb_lengths())[:, :2]  # camera x, y of the rest pose
-    top, bottom = rest[JOINT_NAMES.index("head")], rest[[JOINT_NAMES.index("l_ankle"), JOINT_NAMES.index("r_ankle")]].mean(0)
-    scale = np.linalg.norm(feet - head) / max(np.linalg.norm(bottom - top), 1e-9)
-    return head + (rest - top) * scale
-
-
-class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
-    """Put a marker for every unmarked joint on the current keyframe (a standing figure to drag into place)"""
-    bl_idname = "keypose.add_joint_markers"
-    bl_label = "Add Joint Markers"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return _need_current_keyframe(cls, context)
-
-    def execute(self, context):
-        s = settings_of(context)
-        frame = current_frame(context)
-        try:
-            have = tracks.joints_at(s.clip, frame)
-            fig = default_figure(tracks.read_setup(s.clip, s), tracks.clip_size(s.clip))
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        added = 0
-        for j, name in enumerate(JOINT_NAMES):
-            if np.isnan(have[j]).any():
-                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, fig[j])
-                added += 1
-        self.report({'INFO'}, f"frame {frame}: added {added} joint markers")
-        return {'FINISHED'}
-
-
-class KEYPOSE_OT_propose_joints(bpy.types.Operator):
-    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe"""
-    bl_idname = "keypose.propose_joints"
-    bl_label = "Propose Joints"
-    bl_options = {'REGISTER', 'UNDO'}
-    overwrite: BoolProperty(name="Overwrite", default=False, description="Replace markers already placed")
-
-    @classmethod
-    def poll(cls, context):
-        return _need_current_keyframe(cls, context)
-
-    def execute(self, context):
-        s = settings_of(context)
-        frame = current_frame(context)
-        try:
-            ann = tracks.read_annotations(s.clip, s)
-            analysis = run_analyse(analysis_inputs(context))
-            from ..engine.frames import open_frames
-            src = open_frames(tracks.video_path(s.clip))
-            from ..engine.transfer import propose
-            out = propose(frame, src, analysis, ann)
-            have = tracks.joints_at(s.clip, frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        proposed = np.asarray(out[0] if isinstance(out, tuple) else out, float)  # (joints, confidence)
-        n = 0
-        for j, name in enumerate(JOINT_NAMES):
-            if np.isfinite(proposed[j]).all() and (self.overwrite or np.isnan(have[j]).any()):
-                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, proposed[j])
-                n += 1
-        self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
-        return {'FINISHED'}
-
-
-class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
-    """Flip which end of this link is nearer the camera on the current keyframe (updates the preview)"""
-    bl_idname = "keypose.toggle_depth"
-    bl_label = "Toggle Depth"
-    bl_options = {'REGISTER', 'UNDO'}
-    link: EnumProperty(name="Link", items=[(n, n, "") for n in LINK_NAMES])
-
-    @classmethod
-    def poll(cls, context):
-        return _need_current_keyframe(cls, context)
-
-    def execute(self, context):
-        item = _current_item(context)
-        k = LINK_NAMES.index(self.link)
-        depth = list(item.depth)
-        depth[k] = -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
-        item.depth = depth
-        if bpy.data.objects.get(PREVIEW_NAME) is not None:
-            try:
-                update_preview(context)
-            except EngineError as exc:  # an incomplete keyframe: keep the flag, say why
-                self.report({'WARNING'}, f"preview not updated: {exc}")
-        return {'FINISHED'}
-
-
-PREVIEW_NAME = "Keypose Preview"
-
-
-def update_preview(context):
-    """Pose the preview armature as the Taylor lift of the current keyframe; returns it."""
-    s = settings_of(context)
-    item = _current_item(context)
-    if item is None:
-        raise EngineError(f"frame {current_frame(context)} is not a keyframe")
-    joints = tracks.joints_at(s.clip, item.frame)
-    missing = [JOINT_NAMES[j] for j in np.flatnonzero(np.isnan(joints).any(1))]
-    if missing:
-        raise EngineError(f"keyframe {item.frame}: joints not marked: {', '.join(missing)}")
-    depth = np.array(item.depth)
-    depth = np.where(depth == 0, 1, depth)   # preview unset links as "away" (the engine insists)
-    lengths = np.array(s.limb_lengths) if s.use_custom_lengths else default_limb_lengths()
-    from ..engine.lift import lift
-    x3, _scale = lift(joints[None], depth[None], lengths, frames=[item.frame])
-    obj = bpy.data.objects.get(PREVIEW_NAME)
-    if obj is None or obj.type != 'ARMATURE':
-        obj = armature.build_armature(context, lengths, name=PREVIEW_NAME, body=False)
-    result = {"joints_3d": x3}
-    armature.pose_now(obj, result)
-    return obj
-
-
-class KEYPOSE_OT_preview_lift(bpy.types.Operator):
-    """Show the current keyframe's 3D key pose (Taylor lift) as the 'Keypose Preview' armature"""
-    bl_idname = "keypose.preview_lift"
-    bl_label = "Preview Key Pose"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return _need_current_keyframe(cls, context)
-
-    def execute(self, context):
-        try:
-            update_preview(context)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        return {'FINISHED'}
-
-
-class KEYPOSE_OT_reset_lengths(bpy.types.Operator):
-    """Set the limb lengths back to the anthropometric table (de Leva 1996, Winter 2009, Harrington 2007)"""
-    bl_idname = "keypose.reset_lengths"
-    bl_label = "Reset Lengths"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return getattr(context.scene, "keypose", None) is not None
-
-    def execute(self, context):
-        s = settings_of(context)
-        s.limb_lengths = [float(v) for v in default_limb_lengths()]
-        s.use_custom_lengths = False
-        return {'FINISHED'}
-
-
-class KEYPOSE_OT_export_annotations(bpy.types.Operator, ExportHelper):
-    """Save the annotations as the keypose-annotations JSON (atomic; the old file is backed up)"""
-    bl_idname = "keypose.export_annotations"
-    bl_label = "Export Annotations"
-    filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
-
-    @classmethod
-    def poll(cls, context):
-        return _need_clip(cls, context)
-
-    def execute(self, context):
-        from ..engine import annotations
-        s = settings_of(context)
-        try:
-            ann = tracks.read_annotations(s.clip, s)
-            backup = annotations.save(ann, self.filepath)
-        except (EngineError, OSError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
-            return {'CANCELLED'}
-        s.annotations_path = self.filepath
-        self.report({'INFO'}, f"saved {len(ann.frames)} annotated frames to {self.filepath}"
-                    + (f" (previous file kept as {backup.name})" if backup else ""))
-        return {'FINISHED'}
-
-
-class KEYPOSE_OT_import_annotations(bpy.types.Operator, ImportHelper):
-    """Load a keypose-annotations JSON into the clip's joint tracks and the keyframe list"""
-    bl_idname = "keypose.import_annotations"
-    bl_label = "Import Annotations"
-    bl_options = {'REGISTER', 'UNDO'}
-    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
-
-    @classmethod
-    def poll(cls, context):
-        return _need_clip(cls, context)
-
-    def execute(self, context):
-        from ..engine import annotations
-        s = settings_of(context)
-        try:
-            ann = annotations.load(self.filepath)
-            tracks.write_annotations(s.clip, s, ann)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        s.annotations_path = self.filepath
-        self.report({'INFO'}, f"loaded {len(ann.frames)} annotated frames from {self.filepath}")
-        return {'FINISHED'}
 
 
 # ------------------------------------------------------------------------ reconstruct
