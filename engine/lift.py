@@ -14,8 +14,7 @@ Noisy clicks.  ``s_min`` is a maximum over links, so click noise on a short link
 few pixels long in a wide shot) inflates it, and every other link is then tilted out of the
 image plane; and near the image plane ``sqrt(l**2 - |du|**2 / s**2)`` has an infinite slope,
 so a pixel of noise on a nearly flat forearm is centimetres of depth, and a link measured a
-little too long is clipped flat.  2 px of noise on a 150 px person gave key-pose errors of
-75-100 mm PA-MPJPE where exact clicks give 15 mm.  Given the click noise ``noise_px``
+little too long is clipped flat (BENCHMARKS.md, "Key poses").  Given the click noise ``noise_px``
 (standard deviation per coordinate, > 0) the lift is the Bayesian version of Taylor's rule
 (:func:`noisy_lift`):
 

@@ -23,10 +23,10 @@ import numpy as np
 
 from . import EngineError
 from .interpolate import interpolate, link_quaternions
-from .lift import check_lengths, lift, sequence_scale
+from .lift import check_lengths, lift
 from .limb_lengths import estimate_from_2d
 from .progress import report, scaled
-from .refine import DEFAULT_FPS, noise_level, person_height, refine
+from .refine import refine
 from .results import STATUS_NAMES, validate
 from .skeleton import J, JOINT_NAMES, LINKS, ROOT, default_limb_lengths
 
@@ -58,8 +58,7 @@ def _check_inputs(joints_2d, confidence):
     return x2, conf
 
 
-def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_from="keyframes",
-               xc=None, conf=None, fps=None):
+def _key_poses(annotations, keyframes, n, lengths, centre, click_noise):
     """Lift the annotated frames used by either keyframe set; errors name frame and joint."""
     ann_frames = np.asarray(annotations.frames, dtype=np.int64)
     used = []
@@ -80,12 +79,6 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_fr
     figure = np.ptp(x[..., 1], axis=1) if len(x) else np.zeros(0)   # head-to-foot extent, px
     noise = float(click_noise) * np.nan_to_num(figure)
     joints_3d, s = lift(x, depth, lengths, frames=frames, noise_px=noise)
-    if scale_from == "sequence":
-        # The camera's scale from every frame's 2D (lift.sequence_scale), not one keyframe's.
-        sigma = noise_level(xc, conf, person_height(lengths) * float(np.median(s)))
-        window = int(round(DEFAULT_FPS if fps is None else float(fps)))
-        s_seq = sequence_scale(xc, conf, lengths, sigma, window)
-        joints_3d, s = lift(x, depth, lengths, frames=frames, scale=s_seq[frames])
     return frames, joints_3d, s
 
 
@@ -120,7 +113,7 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                click_noise=CLICK_NOISE, scale_from="keyframes", lengths=None, progress=None) -> dict:
+                click_noise=CLICK_NOISE, lengths=None, progress=None) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -143,21 +136,12 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     click_noise : float
         Keyframe click noise as a fraction of the figure's height (:data:`CLICK_NOISE`);
         0 for exact annotations (Taylor's exact scale bound).
-    scale_from : {"keyframes", "sequence"}
-        Scale of the key poses: each keyframe's own maximum-likelihood scale (default), or the
-        bound over every frame's 2D joints, median over 1 s (:func:`engine.lift.sequence_scale`).
-        Measured (with the earlier noise-discounted lift): "sequence" lowers sequence-aligned
-        MPJPE on truth 2D + 2 px (300-frame scene, lsq: 120 -> 102-115 mm, PA unchanged) but
-        is much worse on the transfer stage's 2D of the 120-frame small scene (PA 97 -> 128
-        mm): the transfer's errors are not the white noise the discount assumes.
     lengths : {"annotation", "table", "footage"} or array_like of shape (L,), optional
         Relative limb lengths: the annotation's (the table where it gives none; the behaviour
         before this option), the anthropometric table, or estimated from ``joints_2d`` itself
         (:func:`engine.limb_lengths.estimate_from_2d`, blended with the table where evidence is
-        thin).  Default: "annotation" if the annotation gives lengths, else "footage".
-        Measured (bench/reconstruct.py --run on the bench runs, the transfer's 2D, lsq),
-        PA-MPJPE table / footage / the truth's lengths: cmu_006_02 71.5 / 54.5 / 49.5 mm,
-        cmu_002_07 89.7 / 82.1 / 76.0 mm.
+        thin).  Default: "annotation" if the annotation gives lengths, else "footage"
+        (BENCHMARKS.md, "Limb lengths").
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
 
@@ -186,10 +170,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     xc = x2 - centre
 
     report(progress, 0, 100, "3D key poses")
-    if scale_from not in ("sequence", "keyframes"):
-        raise EngineError(f"scale_from must be 'sequence' or 'keyframes', got {scale_from!r}")
-    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre, click_noise,
-                                           scale_from, xc, conf, fps)
+    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre, click_noise)
     report(progress, 5, 100, "interpolating key poses")
     smooth = interpolate(xc, conf, keyframes, key_frames, key_3d, key_s, lengths, T=T)
     report(progress, 15, 100, "interpolating key poses")

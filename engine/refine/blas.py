@@ -33,8 +33,8 @@ def _single_threaded_blas():
     """Run LAPACK on one thread (this thread only), restoring the setting afterwards.
 
     The banded factorisations here are small (a band of ~80); OpenBLAS splits their blocks
-    over threads, and on a busy machine the threads' synchronisation made each solve ~100x
-    slower (3.5 s instead of 0.04 s measured on the 2-core build machine).  Without an
+    over threads, and on a busy machine the threads' synchronisation made each solve far
+    slower (BENCHMARKS.md, "Refinement").  Without an
     OpenBLAS that exposes the call (another BLAS, another platform) nothing changes.
     """
     fns = _blas_set_threads_functions()

@@ -27,8 +27,8 @@ def solve_paper(initial, joints_2d, confidence, lengths, fps=None, step=PAPER_ST
     tol : float
         Stop when no joint moves more than ``tol * person height`` in an iteration (0.1%:
         under a pixel for any person under 1000 px tall).  The length reset lets depths
-        creep slowly afterwards (measured: 24 iterations to 1e-3, 550 to 1e-4, for a 0.1 px
-        gain), so a tighter tolerance costs far more than it brings.
+        creep slowly afterwards, so a tighter tolerance costs far more than it brings
+        (BENCHMARKS.md, "Refinement").
     max_iter : int
     progress : callable, optional
 

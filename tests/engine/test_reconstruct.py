@@ -194,17 +194,6 @@ def test_small_scene_truth_2d(small_scene):
     assert pa < 250.0                                # mm: a human-shaped, roughly right motion
 
 
-def test_sequence_scale_option():
-    truth, x2, ks, ann = scene(n=60, step=6)
-    res = reconstruct(x2, np.ones((60, J)), ks, ann, fps=FPS, scale_from="sequence", click_noise=0.0,
-                      lengths="table")
-    validate(res)
-    err = np.linalg.norm(rel(res["joints_3d"]) - rel(truth), axis=-1).mean()
-    assert err < 0.05                                # metres, exact orthographic data
-    with pytest.raises(EngineError, match="scale_from"):
-        reconstruct(x2, np.ones((60, J)), ks, ann, scale_from="magic")
-
-
 def test_exact_perspective_2d_is_not_rejected_as_outliers(small_scene):
     """The truth's own 2D (a perspective camera) on every frame: what the orthographic model
     cannot fit is the model's error, not outliers (refine.MODEL_ERROR)."""
