@@ -134,20 +134,7 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
         if ref_file is not None:
             s.ref_clip = bpy.data.movieclips.load(str(ref_file))
     start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else scene.frame_start
-    if ref_camera is not None and "blend" in ref_camera:
-        s.ref_camera, s.main_camera = _cameras_from_blend(ref_camera["blend"])
-    elif ref_camera is not None:
-        K, R, T = ref_camera["ref"]
-        w, h = ref_camera["size"]
-        s.ref_camera = verify.camera_from_krt(context, "Keypose Reference Camera", K, R, T, w, h, frame_start=start)
-        if ref_camera["main"] is not None:
-            Km, Rm, Tm = ref_camera["main"]
-        else:  # the world is the main camera's frame
-            Km, Rm, Tm = K[:1], np.eye(3)[None], np.zeros((1, 3))
-        # The main camera only carries the armature (its pose); its lens is not rendered
-        # through, so a zooming main camera keeps its first focal length.
-        s.main_camera = verify.camera_from_krt(context, "Keypose Main Camera", Km[0], Rm, Tm, *source.size,
-                                               frame_start=start)
+    _set_cameras(context, ref_camera, source, start)
     # Stand the armature where the main camera sees the person, so that the reference
     # camera looks at it: with a truth, aligned as the reference-view error is (global
     # scale, true pelvis); else at the weak-perspective depth f / scale of the main camera.
@@ -191,6 +178,26 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     paths["blend"] = blend
     t["blend"] = time.monotonic() - t0
     return paths
+
+
+def _set_cameras(context, ref_camera, source, start: int) -> None:
+    """The reference and main cameras of the scene's settings from ``ref_camera`` (or none)."""
+    from . import verify
+    s = context.scene.keypose
+    if ref_camera is not None and "blend" in ref_camera:
+        s.ref_camera, s.main_camera = _cameras_from_blend(ref_camera["blend"])
+    elif ref_camera is not None:
+        K, R, T = ref_camera["ref"]
+        w, h = ref_camera["size"]
+        s.ref_camera = verify.camera_from_krt(context, "Keypose Reference Camera", K, R, T, w, h, frame_start=start)
+        if ref_camera["main"] is not None:
+            Km, Rm, Tm = ref_camera["main"]
+        else:  # the world is the main camera's frame
+            Km, Rm, Tm = K[:1], np.eye(3)[None], np.zeros((1, 3))
+        # The main camera only carries the armature (its pose); its lens is not rendered
+        # through, so a zooming main camera keeps its first focal length.
+        s.main_camera = verify.camera_from_krt(context, "Keypose Main Camera", Km[0], Rm, Tm, *source.size,
+                                               frame_start=start)
 
 
 def _note(message: str) -> None:

@@ -170,26 +170,15 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
             render = cv2.imread(str(raw), cv2.IMREAD_UNCHANGED)
             if render is None:
                 raise EngineError(f"{raw}: the render was not written")
-            panels, labels = [], []
-            ref = _read_frame(ref_src, row)
-            if ref is not None:
-                panels.append(ref)
-                labels.append("reference video")
-            panels.append(compose.over_background(render))
-            labels.append("reconstruction (reference camera)")
-            frame = _read_frame(main_src, row)
-            if frame is not None:
-                if j2d is not None:
-                    frame = compose.draw_joints(frame, j2d[row], None if conf is None else conf[row])
-                panels.append(frame)
-                labels.append(f"input frame {row}")
-            tile = compose.side_by_side(panels, min(max_height, height), labels)
+            tile, n_panels = _tile(render, _read_frame(ref_src, row), _read_frame(main_src, row), row,
+                                   None if j2d is None else j2d[row], None if conf is None else conf[row],
+                                   min(max_height, height))
             path = out / f"frame_{row:05d}.png"
             cv2.imwrite(str(path), tile)
             written.append(path)
             tiles.append(tile)
         sheet = out / "contact_sheet.png"
-        cv2.imwrite(str(sheet), compose.contact_sheet(tiles, columns=2 if len(panels) > 2 else 3))
+        cv2.imwrite(str(sheet), compose.contact_sheet(tiles, columns=2 if n_panels > 2 else 3))
         written.append(sheet)
         yield len(rows), len(rows), "Render verification: contact sheet"
     finally:  # put the scene's render settings back, whatever happened
@@ -201,6 +190,23 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
              fc) = saved
             scene.frame_set(fc)
     return written
+
+
+def _tile(render, ref, frame, row: int, joints_2d, confidence, height: int):
+    """One verification tile: reference video, the render over a background, the input frame
+    with its 2D joints (those that exist), side by side; and how many panels it has."""
+    panels, labels = [], []
+    if ref is not None:
+        panels.append(ref)
+        labels.append("reference video")
+    panels.append(compose.over_background(render))
+    labels.append("reconstruction (reference camera)")
+    if frame is not None:
+        if joints_2d is not None:
+            frame = compose.draw_joints(frame, joints_2d, confidence)
+        panels.append(frame)
+        labels.append(f"input frame {row}")
+    return compose.side_by_side(panels, height, labels), len(panels)
 
 
 def _set_engine(scene, engine: str) -> None:

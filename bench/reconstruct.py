@@ -18,6 +18,8 @@ Cases:
              anthropometric "table", or the scene's "truth".
   outliers   as noisy, with 10% of frames' 2D joints replaced by random image positions.
   speed      the 300 frames looped 6x (1800 frames): lift + interpolation + refinement.
+
+Layout: main() is the benchmark's protocol, read top to bottom beside BENCHMARKS.md; not library code.
 """
 from __future__ import annotations
 

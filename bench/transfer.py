@@ -13,6 +13,8 @@ Figures: median px error, PCK at 5% and 10% of the truth's person height over al
 (a missing joint counts as a miss), split into well-represented / other frames and joints
 occluded in the truth, for plain copy / transfer / transfer + refinement; the proposal score
 (leave-one-keyframe-out); and the time of 1800 frames (the scene looped).
+
+Layout: bench() is the benchmark's protocol, read top to bottom beside BENCHMARKS.md; not library code.
 """
 from __future__ import annotations
 

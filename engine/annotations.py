@@ -134,6 +134,28 @@ def _positive(value) -> bool:
             and bool(np.isfinite(value)) and value > 0)
 
 
+def _limb_lengths(lengths, source: str):
+    """(L,) lengths from the document's ``limb_lengths`` mapping, or None when it has none."""
+    if lengths is None:
+        return None
+    if not isinstance(lengths, dict):
+        raise EngineError(f"{source}: limb_lengths must map link names to lengths, got {type(lengths).__name__}")
+    bad = [n for n in lengths if n not in LINK_INDEX]
+    if bad:
+        raise EngineError(f"{source}: limb_lengths names unknown link(s) {bad}")
+    limb_lengths = default_limb_lengths()
+    for name, value in lengths.items():
+        if not _positive(value):
+            raise EngineError(f"{source}: limb length of {name} must be a positive number, got {value!r}")
+    # Lengths not given keep the table's proportion to the given ones.
+    given = {LINK_INDEX[n]: float(v) for n, v in lengths.items()}
+    scale = np.median([v / limb_lengths[i] for i, v in given.items()])
+    limb_lengths = limb_lengths * scale
+    for i, v in given.items():
+        limb_lengths[i] = v
+    return limb_lengths
+
+
 def from_dict(doc: dict, source: str = "annotations") -> Annotations:
     """Validate a parsed annotation document and turn it into :class:`Annotations`.
 
@@ -159,25 +181,7 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
             raise EngineError(f"{source}: image_size must be [width, height] > 0, got {size!r}")
         image_size = (int(size[0]), int(size[1]))
 
-    lengths = doc.get("limb_lengths")
-    limb_lengths = None
-    if lengths is not None:
-        if not isinstance(lengths, dict):
-            raise EngineError(f"{source}: limb_lengths must map link names to lengths, got {type(lengths).__name__}")
-        bad = [n for n in lengths if n not in LINK_INDEX]
-        if bad:
-            raise EngineError(f"{source}: limb_lengths names unknown link(s) {bad}")
-        limb_lengths = default_limb_lengths()
-        scale = None
-        for name, value in lengths.items():
-            if not _positive(value):
-                raise EngineError(f"{source}: limb length of {name} must be a positive number, got {value!r}")
-        # Lengths not given keep the table's proportion to the given ones.
-        given = {LINK_INDEX[n]: float(v) for n, v in lengths.items()}
-        scale = np.median([v / limb_lengths[i] for i, v in given.items()])
-        limb_lengths = limb_lengths * scale
-        for i, v in given.items():
-            limb_lengths[i] = v
+    limb_lengths = _limb_lengths(doc.get("limb_lengths"), source)
 
     setup = doc.get("setup")
     if setup is not None:

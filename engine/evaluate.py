@@ -110,17 +110,8 @@ def evaluate(truth: dict, result: dict, per_frame: bool = False,
     height = np.asarray(truth["height_px"], np.float64)
     visible = np.asarray(truth["visible"], bool)
 
-    # Reference view.
-    ref_px = M.project_to_reference(pred, scale, truth["R"], truth["R_ref"],
-                                    np.asarray(truth["joints_cam_ref"])[:, M.ROOT], truth["K_ref"])
-    ref_err = M.joint_errors(ref_px, truth["joints_2d_ref"])
-    ref_height = M.reference_height(height, cam, truth["K"], truth["joints_cam_ref"], truth["K_ref"])
-    ref_frac = ref_err / ref_height[:, None]
-
-    ann = np.unique(np.asarray(result["annotated_frames"]).astype(np.int64).ravel())
-    if ann.size and (ann.min() < 0 or ann.max() >= n):
-        bad = int(ann[(ann < 0) | (ann >= n)][0])
-        raise EngineError(f"{result_source}: annotated frame {bad} is outside 0..{n - 1}")
+    ref_err, ref_height, ref_frac = _reference_view(pred, scale, truth, height, cam)
+    ann = _annotated_frames(result, n, result_source)
 
     off = M.off_axis_angle(cam)
     out = {
@@ -163,6 +154,23 @@ def evaluate(truth: dict, result: dict, per_frame: bool = False,
             "ref_error_height": _rows(ref_frac), "off_axis_deg": [float(v) for v in off],
         }
     return out
+
+
+def _reference_view(pred, scale, truth, height, cam):
+    """Reference-view joint errors (px), the person's height there (px), their ratio."""
+    ref_px = M.project_to_reference(pred, scale, truth["R"], truth["R_ref"],
+                                    np.asarray(truth["joints_cam_ref"])[:, M.ROOT], truth["K_ref"])
+    ref_err = M.joint_errors(ref_px, truth["joints_2d_ref"])
+    ref_height = M.reference_height(height, cam, truth["K"], truth["joints_cam_ref"], truth["K_ref"])
+    return ref_err, ref_height, ref_err / ref_height[:, None]
+
+
+def _annotated_frames(result, n: int, result_source: str) -> np.ndarray:
+    ann = np.unique(np.asarray(result["annotated_frames"]).astype(np.int64).ravel())
+    if ann.size and (ann.min() < 0 or ann.max() >= n):
+        bad = int(ann[(ann < 0) | (ann >= n)][0])
+        raise EngineError(f"{result_source}: annotated frame {bad} is outside 0..{n - 1}")
+    return ann
 
 
 def _none(x):

@@ -117,6 +117,18 @@ def _moving_mean(d: np.ndarray, m: int) -> np.ndarray:
     return np.where(ok & (c > 0), out, np.nan)
 
 
+def _noise_px(x, conf, ok) -> float:
+    """The 2D joints' noise level (px), at least :data:`JOINT_CENTRE` of the figure's height."""
+    extent = np.where(ok, x[..., 1], np.nan)
+    with np.errstate(invalid="ignore"):
+        rows = ok.sum(1) >= 2
+    height_px = float(np.nanmedian(np.nanmax(extent[rows], 1) - np.nanmin(extent[rows], 1))) if rows.any() else 0.0
+    # Jitter misses errors that persist over frames (a transferred joint off by the same
+    # pixels for a while), so never assume joints better placed than a joint centre is
+    # defined: JOINT_CENTRE of the figure's height.
+    return max(noise_level(x, np.where(ok, conf, 0.0), height_px), JOINT_CENTRE * height_px)
+
+
 def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None):
     """Relative limb lengths from 2D joints over a sequence, blended with the table.
 
@@ -165,16 +177,7 @@ def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None)
     both = ok[:, LINKS[:, 0]] & ok[:, LINKS[:, 1]]                          # (N, L)
     if not both.any():
         raise EngineError("no frame has a link with both ends in 2D: limb lengths cannot be estimated")
-    if noise_px is None:
-        extent = np.where(ok, x[..., 1], np.nan)
-        with np.errstate(invalid="ignore"):
-            rows = ok.sum(1) >= 2
-        height_px = float(np.nanmedian(np.nanmax(extent[rows], 1) - np.nanmin(extent[rows], 1))) if rows.any() else 0.0
-        # Jitter misses errors that persist over frames (a transferred joint off by the same
-        # pixels for a while), so never assume joints better placed than a joint centre is
-        # defined: JOINT_CENTRE of the figure's height.
-        noise_px = max(noise_level(x, np.where(ok, conf, 0.0), height_px), JOINT_CENTRE * height_px)
-    sigma = float(noise_px)
+    sigma = float(_noise_px(x, conf, ok) if noise_px is None else noise_px)
     # Gross 2D errors (section 7's jumps) would read as long links: leave those joints out.
     ok &= ~detect_jumps(x, np.where(ok, conf, 0.0), fps, sigma)
     both = ok[:, LINKS[:, 0]] & ok[:, LINKS[:, 1]]

@@ -17,6 +17,8 @@ Outputs in ``--out DIR``: ``main/%05d.png``, ``reference/%05d.png`` (unless
 ``--no-render``), ``main.mp4`` (``--mp4``), ``truth.npz`` (see ARCHITECTURE.md, "Scene
 truth"), ``scene.json`` (every option; ``--from-json`` rebuilds the same scene), and an
 empty ``COMPLETE`` written last.  Exit status 2 with one ``error:`` line on bad input.
+
+Layout: one bpy program Blender runs as a script (``blender -P``); its steps share the scene being built.
 """
 from __future__ import annotations
 

@@ -6,6 +6,8 @@ the BVH, the prepended T-pose) and sized as fractions of the person's standing h
 (estimated from the skeleton's own segment lengths, see :func:`stature`), so any clip gets
 a mannequin of its own proportions.  Colours are flat and homogeneous, dressed like a tennis
 player: skin arms and legs, dark hair, coloured shirt, dark shorts, white shoes.
+
+Layout: build() makes the mannequin's meshes in one pass over the skeleton; split, it would hand a dozen bpy handles around.
 """
 from __future__ import annotations
 
