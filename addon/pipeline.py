@@ -254,9 +254,11 @@ def load_annotations(settings: Settings, source) -> Optional[annotations_io.Anno
         ann = annotations_io.load(path)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"--annotations: {exc}") from None
-    if ann.image_size is not None and tuple(ann.image_size) != tuple(source.size):
-        raise BatchError(EXIT_BAD_INPUT, f"{path}: image_size {list(ann.image_size)} does not match the "
-                                         f"video's {list(source.size)}")
+    try:  # frame range, image size, marks inside the picture: before any work
+        annotations_io.check_against_video(ann, getattr(source, "total", source.start + len(source)),
+                                           source.size, str(path))
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, str(exc)) from None
     return ann
 
 
@@ -447,7 +449,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
         annotations_io.save(shift_frames(ann_local, start), settings.annotations)
     else:
         ann_video = ann_file if ann_file is not None else annotations_io.Annotations()
-        ann_local = shift_frames(ann_video, -start)
+        ann_local = annotations_io.subset(shift_frames(ann_video, -start), 0, len(source))
         marked = set(int(f) for f in np.asarray(ann_local.frames)[annotated_mask(ann_local)])
         complete = set(int(f) for f in np.asarray(ann_local.frames)[annotated_mask(ann_local, complete=True)])
         missing = [int(f) for f in needed if int(f) not in complete]
@@ -701,39 +703,12 @@ def load_reference_camera(path: Path, source) -> dict:
         ``ref``: (K (N, 3, 3), R (N, 3, 3), t (N, 3)); ``main``: the same or None (identity);
         ``size``: (w, h) of the reference view; or ``{"blend": path}``.
     """
-    n, start = len(source), source.start
     if not path.exists():
         raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: not found")
     if path.suffix == ".blend":
         return {"blend": path}
-    main = None
-    try:
-        if path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as d:
-                main = tuple(np.asarray(d[k], float) for k in ("K", "R", "t"))
-                ref = tuple(np.asarray(d[k], float) for k in ("K_ref", "R_ref", "t_ref"))
-                size = (int(d["width"]), int(d["height"])) if "width" in d else tuple(source.size)
-        else:
-            doc = json.loads(path.read_text())
-            ref = tuple(np.asarray(doc[k], float) for k in ("K", "R", "t"))
-            if "K_main" in doc:  # the world is the main camera's frame
-                main = (np.asarray(doc["K_main"], float), np.eye(3), np.zeros(3))
-            size = (int(doc.get("width", source.size[0])), int(doc.get("height", source.size[1])))
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: cannot read K, R, t ({exc})") from None
-
-    def per_frame(cam, what):
-        out = []
-        for a, rank in zip(cam, (2, 2, 1)):
-            if a.ndim == rank:
-                a = np.broadcast_to(a, (n,) + a.shape).copy()
-            elif len(a) > n:
-                a = a[start:start + n]
-            if a.shape[1:] != ((3, 3) if rank == 2 else (3,)) or len(a) != n:
-                raise BatchError(EXIT_BAD_INPUT, f"--reference-camera {path}: {what} K, R, t have shapes "
-                                                 f"{[x.shape for x in cam]}; expected 3x3, 3x3, 3 (or per frame "
-                                                 f"for the {n} frames of the video range)")
-            out.append(a)
-        return tuple(out)
-    return {"ref": per_frame(ref, "reference"), "main": None if main is None else per_frame(main, "main"),
-            "size": size}
+    from ..engine.camera_file import load_reference_camera as read_camera
+    try:  # every value checked there (engine/camera_file.py)
+        return read_camera(path, len(source), source.start, tuple(source.size))
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, str(exc)) from None

@@ -33,6 +33,7 @@ from typing import Optional
 import numpy as np
 
 from . import EngineError
+from . import schema
 from .fileio import atomic_write_json, backup
 from .skeleton import J, JOINT_INDEX, JOINT_NAMES, L, LINK_INDEX, LINK_NAMES, default_limb_lengths
 
@@ -104,38 +105,159 @@ class Annotations:
         return [int(f) for f in frames if int(f) not in have]
 
 
-def _point(value, where: str):
+MAX_KEYFRAMES = 1_000_000
+"""More keyframes than any video this tool reads has frames: a file claiming more is not one."""
+COORD_MARGIN = 1.0
+"""Marks may lie outside the picture (a hidden foot is still guessed), by at most this many
+image widths/heights; without an image size, |x|, |y| <= :data:`MAX_COORD`."""
+MAX_COORD = 1e6
+MAX_IMAGE_SIDE = 65536
+LIMB_RATIO = 3.0
+"""Anatomical check of given limb lengths: each link's length over the table's must be within
+this factor of the median of those ratios (a forearm three times the table's proportion to the
+rest is no human; units are free, so only ratios are checked)."""
+MAX_FRAME = 10 ** 9
+"""Frame numbers above this are no video's (about a year at 30 fps)."""
+LIMB_RANGE = (1e-6, 1e6)
+"""Any unit is accepted, within these bounds (far from float under/overflow)."""
+
+
+def _point(value, where: str, size=None):
+    """A mark ``[x, y]`` (pixels) or None (not marked) -> (x, y), NaN when not marked."""
     if value is None:
         return (np.nan, np.nan)
-    if isinstance(value, (str, bytes, dict)):
-        # A string would otherwise unpack character by character: "12" -> (1, 2).
-        raise EngineError(f"{where}: expected [x, y], got {value!r}")
-    try:
-        x, y = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise EngineError(f"{where}: expected [x, y], got {value!r}") from None
-    if not (np.isfinite(x) and np.isfinite(y)):
-        raise EngineError(f"{where}: coordinates must be finite, got {value!r}")
-    return (x, y)
+    if size is None:
+        low, high = (-MAX_COORD,) * 2, (MAX_COORD,) * 2
+    else:
+        w, h = size
+        low, high = (-COORD_MARGIN * w, -COORD_MARGIN * h), ((1 + COORD_MARGIN) * w, (1 + COORD_MARGIN) * h)
+    return schema.pair(value, where, low, high)
 
 
 def _index(value, where: str) -> int:
     """A frame index: a whole number >= 0 (3.7 or "3" are mistakes, not frame 3)."""
-    if (isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
-            or not np.isfinite(value) or value != int(value)):
-        raise EngineError(f"{where}: frame must be a whole number, got {value!r}")
-    if value < 0:
-        raise EngineError(f"{where}: frame index must be >= 0, got {value!r}")
-    return int(value)
+    n = schema.whole(value, where, low=-MAX_FRAME, high=MAX_FRAME, what="frame")
+    if n < 0:
+        raise EngineError(f"{where}: frame index must be >= 0, got {n}")
+    return n
 
 
-def _positive(value) -> bool:
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            and bool(np.isfinite(value)) and value > 0)
+def _version(doc, source):
+    v = doc.get("version")
+    if type(v) is not int or v != VERSION:  # True == 1 and 1.0 == 1: neither is the version
+        raise EngineError(f"{source}: version {schema._show(v)} is not supported (expected {VERSION})")
+
+
+def _joint_names(doc, source):
+    names = doc.get("joint_names", list(JOINT_NAMES))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise EngineError(f"{source}: joint_names must be the list of the {J} canonical joint names")
+    unknown = [n for n in names if n not in JOINT_INDEX]
+    if unknown:
+        raise EngineError(f"{source}: unknown joint name(s) {unknown[:5]}; expected {list(JOINT_NAMES)}")
+    if names != list(JOINT_NAMES):
+        raise EngineError(f"{source}: joint_names must be the canonical {J} joints in order")
+
+
+def _image_size(doc, source):
+    size = doc.get("image_size")
+    if size is None:
+        return None
+    if not isinstance(size, (list, tuple)) or len(size) != 2:
+        raise EngineError(f"{source}: image_size must be [width, height] > 0, got {schema._show(size)}")
+    # 320.7 is no size: refused, never truncated to 320.
+    w, h = (schema.whole(v, f"{source}: image_size must be [width, height] > 0; {name}", 1, MAX_IMAGE_SIDE,
+                         what="it") for v, name in zip(size, ("width", "height")))
+    return (w, h)
+
+
+def _limb_lengths(doc, source):
+    lengths = doc.get("limb_lengths")
+    if lengths is None:
+        return None
+    if not isinstance(lengths, dict):
+        raise EngineError(f"{source}: limb_lengths must map link names to lengths, got {type(lengths).__name__}")
+    bad = [n for n in lengths if n not in LINK_INDEX]
+    if bad:
+        raise EngineError(f"{source}: limb_lengths names unknown link(s) {bad[:5]}")
+    if not lengths:
+        return None
+    table = default_limb_lengths()
+    given = {}
+    for name, value in lengths.items():
+        if not schema._is_number(value):
+            raise EngineError(f"{source}: limb length of {name} must be a positive number, got {schema._show(value)}")
+        given[LINK_INDEX[name]] = schema.real(value, f"{source}: limb length of {name} must be a positive number "
+                                                     f"in {LIMB_RANGE[0]:g}..{LIMB_RANGE[1]:g}", *LIMB_RANGE)
+    ratios = {i: v / table[i] for i, v in given.items()}
+    scale = float(np.median(list(ratios.values())))
+    for i, r in ratios.items():
+        if not 1 / LIMB_RATIO <= r / scale <= LIMB_RATIO:
+            raise EngineError(f"{source}: limb length of {LINK_NAMES[i]} ({given[i]:g}) is {r / scale:.3g} times "
+                              f"its anatomical proportion to the other given lengths (allowed 1/{LIMB_RATIO:g} to "
+                              f"{LIMB_RATIO:g})")
+    # Lengths not given keep the table's proportion to the given ones.
+    out = table * scale
+    for i, v in given.items():
+        out[i] = v
+    return out
+
+
+def _setup(doc, source, size):
+    setup = doc.get("setup")
+    if setup is None:
+        return None
+    if not isinstance(setup, dict):
+        raise EngineError(f"{source}: setup must be an object with frame, head, l_foot, r_foot")
+    missing = [m for m in ("frame",) + SETUP_MARKS if m not in setup]
+    if missing:
+        raise EngineError(f"{source}: setup lacks {missing}")
+    out = {"frame": _index(setup["frame"], f"{source}: setup"),
+           **{m: _point(setup[m], f"{source}: setup mark {m}", size) for m in SETUP_MARKS}}
+    if any(np.isnan(out[m][0]) for m in SETUP_MARKS):
+        raise EngineError(f"{source}: every setup mark (head, l_foot, r_foot) must be placed")
+    return out
+
+
+def _parts(value, where):
+    parts = ["upper", "lower"] if value is None else [value] if isinstance(value, str) else value
+    if (not isinstance(parts, list) or not parts or len(parts) > 2
+            or any(not isinstance(p, str) or p not in ("upper", "lower") for p in parts) or len(set(parts)) != len(parts)):
+        raise EngineError(f"{where}: parts must be 'upper' and/or 'lower' (not empty), got {schema._show(value)}")
+    return list(parts)
+
+
+def _keyframe(row, source, size):
+    """One keyframe entry -> (frame, joints (J, 2), depth (L,), parts). Unknown keys are ignored."""
+    if not isinstance(row, dict) or "frame" not in row:
+        raise EngineError(f"{source}: a keyframe entry has no 'frame'")
+    frame = _index(row["frame"], f"{source}: keyframe {schema._show(row['frame'])}")
+    where = f"{source}: keyframe {frame}"
+    joints_in, depth_in = row.get("joints"), row.get("depth")
+    if not isinstance(joints_in if joints_in is not None else {}, dict) or \
+            not isinstance(depth_in if depth_in is not None else {}, dict):
+        raise EngineError(f"{where}: 'joints' and 'depth' must map names to values")
+    joints = np.full((J, 2), np.nan)
+    for name, value in (joints_in or {}).items():
+        if name not in JOINT_INDEX:
+            raise EngineError(f"{where}: unknown joint {schema._show(name)}")
+        joints[JOINT_INDEX[name]] = _point(value, f"{where}, joint {name}", size)
+    depth = np.zeros(L, np.int8)
+    for name, flag in (depth_in or {}).items():
+        if name not in LINK_INDEX:
+            raise EngineError(f"{where}: depth flag for unknown link {schema._show(name)}; links are {list(LINK_NAMES)}")
+        if not isinstance(flag, str) or flag not in _DEPTH_WORDS:
+            raise EngineError(f"{where}, link {name}: depth must be 'toward' or 'away', got {schema._show(flag)}")
+        depth[LINK_INDEX[name]] = _DEPTH_WORDS[flag]
+    return frame, joints, depth, _parts(row.get("parts"), where)
 
 
 def from_dict(doc: dict, source: str = "annotations") -> Annotations:
     """Validate a parsed annotation document and turn it into :class:`Annotations`.
+
+    Every field is checked for type, range and length before it is used; keys this version
+    does not know (at the top or in a keyframe entry) are ignored, so a later writer can add
+    optional fields.  Loading is linear in the number of keyframes.
 
     Raises
     ------
@@ -144,87 +266,84 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
     """
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise EngineError(f"{source}: not a {FORMAT} file (missing or wrong 'format')")
-    if doc.get("version") != VERSION:
-        raise EngineError(f"{source}: version {doc.get('version')!r} is not supported (expected {VERSION})")
-    names = doc.get("joint_names", list(JOINT_NAMES))
-    unknown = [n for n in names if n not in JOINT_INDEX]
-    if unknown:
-        raise EngineError(f"{source}: unknown joint name(s) {unknown}; expected {list(JOINT_NAMES)}")
-    if list(names) != list(JOINT_NAMES):
-        raise EngineError(f"{source}: joint_names must be the canonical {J} joints in order")
-    size = doc.get("image_size")
-    image_size = None
-    if size is not None:
-        if not isinstance(size, (list, tuple)) or len(size) != 2 or not all(_positive(v) for v in size):
-            raise EngineError(f"{source}: image_size must be [width, height] > 0, got {size!r}")
-        image_size = (int(size[0]), int(size[1]))
-
-    lengths = doc.get("limb_lengths")
-    limb_lengths = None
-    if lengths is not None:
-        if not isinstance(lengths, dict):
-            raise EngineError(f"{source}: limb_lengths must map link names to lengths, got {type(lengths).__name__}")
-        bad = [n for n in lengths if n not in LINK_INDEX]
-        if bad:
-            raise EngineError(f"{source}: limb_lengths names unknown link(s) {bad}")
-        limb_lengths = default_limb_lengths()
-        scale = None
-        for name, value in lengths.items():
-            if not _positive(value):
-                raise EngineError(f"{source}: limb length of {name} must be a positive number, got {value!r}")
-        # Lengths not given keep the table's proportion to the given ones.
-        given = {LINK_INDEX[n]: float(v) for n, v in lengths.items()}
-        scale = np.median([v / limb_lengths[i] for i, v in given.items()])
-        limb_lengths = limb_lengths * scale
-        for i, v in given.items():
-            limb_lengths[i] = v
-
-    setup = doc.get("setup")
-    if setup is not None:
-        if not isinstance(setup, dict):
-            raise EngineError(f"{source}: setup must be an object with frame, head, l_foot, r_foot")
-        missing = [m for m in ("frame",) + SETUP_MARKS if m not in setup]
-        if missing:
-            raise EngineError(f"{source}: setup lacks {missing}")
-        setup = {"frame": _index(setup["frame"], f"{source}: setup"),
-                 **{m: _point(setup[m], f"{source}: setup mark {m}") for m in SETUP_MARKS}}
-        if any(np.isnan(setup[m][0]) for m in SETUP_MARKS):
-            raise EngineError(f"{source}: every setup mark (head, l_foot, r_foot) must be placed")
-
-    rows = doc.get("keyframes") or []
+    _version(doc, source)
+    _joint_names(doc, source)
+    image_size = _image_size(doc, source)
+    video = doc.get("video", "")
+    if not isinstance(video, str) and video is not None:
+        raise EngineError(f"{source}: video must be a string (a path or name), got {type(video).__name__}")
+    rows = doc.get("keyframes")
+    rows = [] if rows is None else rows
     if not isinstance(rows, list):
         raise EngineError(f"{source}: keyframes must be a list")
-    ann = Annotations(limb_lengths=limb_lengths, setup=setup, image_size=image_size,
-                      video=str(doc.get("video", "")))
-    seen = set()
+    if len(rows) > MAX_KEYFRAMES:
+        raise EngineError(f"{source}: {len(rows)} keyframes, more than the {MAX_KEYFRAMES} accepted")
+    ann = Annotations(limb_lengths=_limb_lengths(doc, source), setup=_setup(doc, source, image_size),
+                      image_size=image_size, video=video or "")
+    parsed, seen = [], set()
     for row in rows:
-        if not isinstance(row, dict) or "frame" not in row:
-            raise EngineError(f"{source}: a keyframe entry has no 'frame'")
-        frame = _index(row["frame"], f"{source}: keyframe {row['frame']!r}")
-        if frame in seen:
-            raise EngineError(f"{source}: keyframe {frame} appears twice")
-        seen.add(frame)
-        where = f"{source}: keyframe {frame}"
-        joints = np.full((J, 2), np.nan)
-        if not isinstance(row.get("joints") or {}, dict) or not isinstance(row.get("depth") or {}, dict):
-            raise EngineError(f"{where}: 'joints' and 'depth' must map names to values")
-        for name, value in (row.get("joints") or {}).items():
-            if name not in JOINT_INDEX:
-                raise EngineError(f"{where}: unknown joint {name!r}")
-            joints[JOINT_INDEX[name]] = _point(value, f"{where}, joint {name}")
-        depth = np.zeros(L, np.int8)
-        for name, word in (row.get("depth") or {}).items():
-            if name not in LINK_INDEX:
-                raise EngineError(f"{where}: depth flag for unknown link {name!r}; links are {list(LINK_NAMES)}")
-            if word not in _DEPTH_WORDS:
-                raise EngineError(f"{where}, link {name}: depth must be 'toward' or 'away', got {word!r}")
-            depth[LINK_INDEX[name]] = _DEPTH_WORDS[word]
-        parts = row.get("parts")
-        parts = ["upper", "lower"] if parts is None else [parts] if isinstance(parts, str) else parts
-        if not isinstance(parts, (list, tuple)) or any(p not in ("upper", "lower") for p in parts):
-            raise EngineError(f"{where}: parts must be 'upper' and/or 'lower', got {parts}")
-        ann.set_keyframe(frame, joints, depth, list(parts))
+        entry = _keyframe(row, source, image_size)
+        if entry[0] in seen:
+            raise EngineError(f"{source}: keyframe {entry[0]} appears twice")
+        seen.add(entry[0])
+        parsed.append(entry)
+    parsed.sort(key=lambda e: e[0])  # one sort, not an insertion per keyframe
+    K = len(parsed)
+    ann.frames = np.array([e[0] for e in parsed], np.int64).reshape(K)
+    ann.joints = np.array([e[1] for e in parsed], float).reshape(K, J, 2)
+    ann.depth = np.array([e[2] for e in parsed], np.int8).reshape(K, L)
+    ann.parts = [e[3] for e in parsed]
     return ann
+
+
+def check_against_video(ann: Annotations, n_frames: int, size, source: str = "annotations") -> None:
+    """Check annotations against the video they are for, before any work.
+
+    Parameters
+    ----------
+    ann : Annotations
+        In the video's own numbering.
+    n_frames : int
+        Frames in the whole video (file or folder), not only the run's range.
+    size : (int, int)
+        The video's (width, height) in pixels.
+    source : str
+        The file, for messages.
+
+    Raises
+    ------
+    EngineError
+        Another image size, a keyframe or the set-up frame outside the video, marks far
+        outside the picture; naming the file, keyframe and joint.
+    """
+    size = (int(size[0]), int(size[1]))
+    if ann.image_size is not None and tuple(ann.image_size) != size:
+        raise EngineError(f"{source}: image_size {list(ann.image_size)} does not match the video's {list(size)}")
+    if ann.setup is not None and not 0 <= int(ann.setup["frame"]) < n_frames:
+        raise EngineError(f"{source}: set-up frame {int(ann.setup['frame'])} is outside the video (frames "
+                          f"0..{n_frames - 1})")
+    outside = np.flatnonzero((ann.frames < 0) | (ann.frames >= n_frames))
+    if outside.size:
+        raise EngineError(f"{source}: keyframe {int(ann.frames[outside[0]])} is outside the video (frames "
+                          f"0..{n_frames - 1}; {outside.size} keyframe(s) outside)")
+    w, h = size
+    low = np.array([-COORD_MARGIN * w, -COORD_MARGIN * h])
+    high = np.array([(1 + COORD_MARGIN) * w, (1 + COORD_MARGIN) * h])
+    far = np.isfinite(ann.joints).all(axis=2) & ((ann.joints < low) | (ann.joints > high)).any(axis=2)
+    if far.any():
+        k, j = np.argwhere(far)[0]
+        raise EngineError(f"{source}: keyframe {int(ann.frames[k])}, joint {JOINT_NAMES[j]}: "
+                          f"{ann.joints[k, j].tolist()} is far outside the {w}x{h} picture")
+
+
+def subset(ann: Annotations, first: int, stop: int) -> Annotations:
+    """A copy with only the keyframes ``first <= frame < stop`` (a run on part of the video)."""
+    import copy
+    keep = (ann.frames >= first) & (ann.frames < stop)
+    out = copy.copy(ann)
+    out.frames, out.joints, out.depth = ann.frames[keep].copy(), ann.joints[keep].copy(), ann.depth[keep].copy()
+    out.parts = [list(p) for p, k in zip(ann.parts, keep) if k]
+    return out
 
 
 def to_dict(ann: Annotations) -> dict:
@@ -256,13 +375,9 @@ def to_dict(ann: Annotations) -> dict:
 def load(path) -> Annotations:
     """Read and validate an annotation file; errors name the file."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise EngineError(f"{path}: annotation file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise EngineError(f"{path}: cannot read annotations: {exc}") from None
-    return from_dict(doc, source=str(path))
+    if not path.exists():
+        raise EngineError(f"{path}: annotation file not found")
+    return from_dict(schema.read_json_file(path, "annotations"), source=str(path))
 
 
 def save(ann: Annotations, path) -> Optional[Path]:

@@ -23,8 +23,9 @@ PCK_FRACTIONS = (0.05, 0.10)
 
 
 def load_truth(path) -> dict:
-    """Read ``truth.npz`` (see ARCHITECTURE.md, "Scene truth"); errors name the file."""
-    return load_npz(path, "truth")
+    """Read and check ``truth.npz`` (see ARCHITECTURE.md, "Scene truth"); errors name the file."""
+    from .truth import validate_truth
+    return validate_truth(load_npz(path, "truth"), str(path))
 
 
 def _check_truth(truth: dict, source: str) -> int:

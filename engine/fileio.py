@@ -74,11 +74,17 @@ def load_npz(path, what: str) -> dict:
     path = Path(path)
     if not path.exists():
         raise EngineError(f"{path}: {what} file not found")
+    import zipfile
+    import zlib
     try:
         with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):  # a bare .npy, not an archive of named arrays
+                raise ValueError("not an .npz archive of named arrays")
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise EngineError(f"{path}: cannot read {what}: {exc}") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, MemoryError,
+            NotImplementedError, RuntimeError) as exc:
+        # Damaged archives fail in many ways (a CRC, a header, an unsupported compression).
+        raise EngineError(f"{path}: cannot read {what}: {type(exc).__name__}: {str(exc)[:200]}") from None
 
 
 def backup(path) -> Path | None:

@@ -55,6 +55,23 @@ def _check_range(frames, total: int, path) -> tuple:
     return a, b
 
 
+def _check_gaps(path, numbered: dict) -> None:
+    """Refuse a folder whose numbers skip: renumbering would shift every later frame.
+
+    Frame ``i`` of a folder is its ``i``-th image by number; with 00040-00049 missing, file
+    00050 would silently become frame 40, and annotations and truth would no longer line up.
+    """
+    numbers = np.array(sorted(numbered), np.int64)
+    steps = np.diff(numbers)
+    gaps = np.flatnonzero(steps > 1)
+    if gaps.size:
+        a, b = int(numbers[gaps[0]]), int(numbers[gaps[0] + 1])
+        missing = f"number {a + 1}" if b == a + 2 else f"numbers {a + 1}..{b - 1}"
+        raise EngineError(f"{path}: the images skip from {numbered[a].name} to {numbered[b].name} "
+                          f"({missing} missing; {gaps.size} gap(s) in all); frames are counted from the "
+                          "numbers, so fill the gap (e.g. copy the frame before) or renumber the images")
+
+
 class FrameSource:
     """Frames of one video or image folder; see :func:`open_frames`.
 
@@ -66,10 +83,13 @@ class FrameSource:
     fps : float
     start : int
         Index in the file or folder of this source's frame 0.
+    total : int
+        Frames in the whole file or folder (the sub-range is ``start .. start + len - 1``).
     """
 
-    def __init__(self, path: Path, size: tuple, fps: float, start: int, stop: int):
+    def __init__(self, path: Path, size: tuple, fps: float, start: int, stop: int, total: int = None):
         self.path = path
+        self.total = int(stop if total is None else total)
         self.size = (int(size[0]), int(size[1]))
         self.fps = float(fps)
         self.start = int(start)
@@ -127,7 +147,7 @@ class VideoFrames(FrameSource):
         if fps is None:
             fps = meta_fps if np.isfinite(meta_fps) and meta_fps > 0 else DEFAULT_FPS
         start, stop = _check_range(frames, total, path)
-        super().__init__(path, size, fps, start, stop)
+        super().__init__(path, size, fps, start, stop, total)
         self._cap = cap
         self._next = 1  # file index the decoder returns on its next read()
 
@@ -160,6 +180,7 @@ class ImageFolderFrames(FrameSource):
             numbered[n] = f
         if not numbered:
             raise EngineError(f"{path}: folder holds no numbered images ({', '.join(IMAGE_SUFFIXES)})")
+        _check_gaps(path, numbered)
         self._files = [numbered[n] for n in sorted(numbered)]
         start, stop = _check_range(frames, len(self._files), path)
         first = None
@@ -170,7 +191,7 @@ class ImageFolderFrames(FrameSource):
         if first is None:
             raise EngineError(f"{path}: none of the images can be decoded")
         super().__init__(path, (first.shape[1], first.shape[0]),
-                         DEFAULT_FPS if fps is None else fps, start, stop)
+                         DEFAULT_FPS if fps is None else fps, start, stop, len(self._files))
 
     def file(self, i: int) -> Path:
         """The image file of frame ``i``."""

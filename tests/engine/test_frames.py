@@ -19,9 +19,10 @@ def _level(image):
 
 @pytest.fixture
 def folder(tmp_path):
-    # Names sort differently as text and as numbers: 10 must come after 9.
-    for i in (0, 1, 2, 9, 10):
-        cv2.imwrite(str(tmp_path / f"img_{i}.png"), _frame({0: 0, 1: 1, 2: 2, 9: 3, 10: 4}[i]))
+    # Names sort differently as text and as numbers: 10 must come after 9.  (Numbered
+    # without a gap: a gap is refused, test_a_gap_in_the_numbering_is_refused.)
+    for i in (8, 9, 10, 11, 12):
+        cv2.imwrite(str(tmp_path / f"img_{i}.png"), _frame(i - 8))
     (tmp_path / "notes.txt").write_text("not an image")
     return tmp_path
 
@@ -45,12 +46,37 @@ def test_folder_fps_override_and_subrange(folder):
 
 
 def test_undecodable_or_mismatched_frame_is_none(folder):
-    (folder / "img_2.png").write_bytes(b"not a png at all")
-    cv2.imwrite(str(folder / "img_9.png"), np.zeros((10, 10, 3), np.uint8))  # wrong size
+    (folder / "img_10.png").write_bytes(b"not a png at all")
+    cv2.imwrite(str(folder / "img_11.png"), np.zeros((10, 10, 3), np.uint8))  # wrong size
     src = open_frames(folder)
     images = dict(src)
     assert images[2] is None and images[3] is None
     assert images[0] is not None and images[4] is not None
+
+
+@pytest.mark.parametrize("numbers, message", [
+    ((0, 1, 2, 3, 5, 6), r"skip from f_0003\.png to f_0005\.png \(number 4 missing; 1 gap"),
+    (tuple(range(40)) + tuple(range(50, 60)) + (70,),
+     r"skip from f_0039\.png to f_0050\.png \(numbers 40\.\.49 missing; 2 gap"),
+])
+def test_a_gap_in_the_numbering_is_refused(tmp_path, numbers, message):
+    # Renumbering would make file 50 frame 40: annotations and truth would no longer line up.
+    for n in numbers:
+        cv2.imwrite(str(tmp_path / f"f_{n:04d}.png"), _frame(n % 10))
+    with pytest.raises(EngineError, match=message):
+        open_frames(tmp_path)
+    before = numbers.index(min(n for n in numbers if n + 1 not in numbers)) + 1
+    for n in numbers[before:]:
+        (tmp_path / f"f_{n:04d}.png").unlink()     # the frames before the first gap: accepted
+    src = open_frames(tmp_path)
+    assert len(src) == src.total == before
+
+
+def test_a_folder_may_start_at_any_number(tmp_path):
+    for n in (1, 2, 3):                              # Blender renders from 0001
+        cv2.imwrite(str(tmp_path / f"{n:04d}.png"), _frame(n))
+    src = open_frames(tmp_path)
+    assert len(src) == 3 and np.allclose([_level(img) for _, img in src], [1, 2, 3])
 
 
 def test_grey_and_alpha_images_become_bgr(tmp_path):
