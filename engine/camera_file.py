@@ -22,10 +22,24 @@ from . import EngineError, schema
 MAX_SIDE = 65536
 
 
+def _only_numbers(value, depth: int = 3) -> bool:
+    """Nested lists (at most ``depth + 1`` deep) of numbers, no booleans or strings; arrays pass."""
+    if isinstance(value, np.ndarray):
+        return True
+    level = [value]
+    for _ in range(depth + 1):
+        if all(schema._is_number(v) for v in level):
+            return True
+        if not all(isinstance(v, list) for v in level):
+            return False
+        level = [x for v in level for x in v]
+    return False
+
+
 def _array(value, where: str) -> np.ndarray:
     """A numeric array from JSON lists (refusing strings, booleans, ragged lists)."""
-    if isinstance(value, (bool, str)) or value is None:
-        raise EngineError(f"{where}: expected numbers, got {schema._show(value)}")
+    if not _only_numbers(value):
+        raise EngineError(f"{where}: expected numbers (3x3, 3x3, 3 or per frame), got {schema._show(value)}")
     try:
         a = np.asarray(value)
     except (ValueError, TypeError, OverflowError):

@@ -77,9 +77,10 @@ def load_npz(path, what: str) -> dict:
     import zipfile
     import zlib
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):  # a bare .npy, not an archive of named arrays
-                raise ValueError("not an .npz archive of named arrays")
+        data = np.load(path, allow_pickle=False, mmap_mode=None)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy, not an archive of named arrays
+            raise ValueError("not an .npz archive of named arrays")
+        with data:
             return {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, MemoryError,
             NotImplementedError, RuntimeError) as exc:
