@@ -343,6 +343,13 @@ def main(argv=None) -> int:
     except (engine.Cancelled, KeyboardInterrupt):
         print("cancelled", file=sys.stderr)
         return pipeline.EXIT_CANCELLED
+    except OSError as exc:  # a full, read-only or forbidden disk is the input's fault, not a bug
+        from ..engine.fileio import DISK_ERRNOS, disk_error
+        if exc.errno not in DISK_ERRNOS:
+            traceback.print_exc()
+            return pipeline.EXIT_INTERNAL
+        print(f"error: {disk_error(exc, exc.filename or args.out)}", file=sys.stderr)
+        return pipeline.EXIT_BAD_INPUT
     except Exception:  # a bug: show it whole
         traceback.print_exc()
         return pipeline.EXIT_INTERNAL

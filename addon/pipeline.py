@@ -39,7 +39,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..engine import EngineError, annotations as annotations_io, results
-from ..engine.fileio import atomic_write_json, backup
+from ..engine.fileio import atomic_write_json, backup, remove_stale_temps
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -393,6 +393,8 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
             f"{source.fps:g} fps (pass --fps {float(truth['fps']):g} to match it)")
     ref_camera = load_reference_camera(settings.reference_camera, source) if settings.reference_camera else None
     ann_file = load_annotations(settings, source) if truth is None else None
+    for folder in {settings.out, settings.annotations.parent}:
+        remove_stale_temps(folder)  # temporary files of killed runs (a live run's are locked)
     if clear:
         clear_outputs(settings.out, keep=settings.annotations)
     settings.out.mkdir(parents=True, exist_ok=True)

@@ -35,7 +35,7 @@ import numpy as np
 from . import EngineError
 from .distance import PARTS, combine, directed_sums, smooth
 from .edgels import EdgelSet, Edgels, extract_edgels
-from .fileio import atomic_write_json
+from .fileio import atomic_write_json, remove_stale_temps
 from .keyframes import (KeyframeSet, choose_beta, from_arrays as keyset_from_arrays, pool_keyframes, scaled_T,
                         select_keyframes, select_shared_keyframes)
 from .progress import report, scaled
@@ -288,6 +288,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     fps = float(source.fps)
     T = scaled_T(fps, T)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir(getattr(source, "path", video))
+    remove_stale_temps(cache)  # what killed runs left
     given = None if localisation is None else {k: np.asarray(v) for k, v in _localisation_arrays(localisation).items()}
     fkey = _hash("features", _code_version(), _video_identity(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
@@ -408,24 +409,27 @@ def _write_matrices(cache: Path, fkey: str, es: EdgelSet, n_labels: int, progres
     The directed sums (2 x 2 x N^2 float32) go to scratch files beside them and are deleted
     after: nothing N x N is held in memory (at N = 18000 the sums are 5.2 GB, A, B, C 7.8 GB).
     """
-    from numpy.lib.format import open_memmap
+    from .fileio import open_memmap_allocated as open_memmap, ensure_free, MATRIX_BYTES_PER_N2
     N = len(es)
     cache.mkdir(parents=True, exist_ok=True)
+    ensure_free(cache, MATRIX_BYTES_PER_N2 * N * N, f"the distance matrices of {N} frames")
     scratch = [cache / f"scratch-{fkey}-{name}.npy" for name in ("count", "total")]
+    done = False
     try:
-        count, total = (open_memmap(p, mode="w+", dtype=np.float32, shape=(2, N, N)) for p in scratch)
+        count, total = (open_memmap(p, dtype=np.float32, shape=(2, N, N)) for p in scratch)
         count, total, n = directed_sums(es, n_labels, progress, out=(count, total))
         for p, part in enumerate(PARTS):
-            outs = [open_memmap(cache / f"matrix-{fkey}-{part}-{m}.npy", mode="w+", dtype=np.float32, shape=(N, N))
+            outs = [open_memmap(cache / f"matrix-{fkey}-{part}-{m}.npy", dtype=np.float32, shape=(N, N))
                     for m in "ABC"]
             combine(count[p], total[p], n[p], out=outs)
             for o in outs:
                 o.flush()
             del outs
         del count, total
+        done = True
     finally:
-        for p in scratch:
-            _remove(p)
+        for p in scratch + ([] if done else list(cache.glob(f"matrix-{fkey}-*.npy"))):
+            _remove(p)  # a failed write leaves no partial matrices behind
 
 
 # ---------------------------------------------------------------------------------------
