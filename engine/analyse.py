@@ -35,6 +35,7 @@ import numpy as np
 from . import EngineError
 from .distance import PARTS, combine, directed_sums, smooth
 from .edgels import EdgelSet, Edgels, extract_edgels
+from .cachekey import content_key
 from .fileio import atomic_write_json, remove_stale_temps
 from .keyframes import (KeyframeSet, choose_beta, from_arrays as keyset_from_arrays, pool_keyframes, scaled_T,
                         select_keyframes, select_shared_keyframes)
@@ -290,7 +291,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir(getattr(source, "path", video))
     remove_stale_temps(cache)  # what killed runs left
     given = None if localisation is None else {k: np.asarray(v) for k, v in _localisation_arrays(localisation).items()}
-    fkey = _hash("features", _code_version(), _video_identity(source), _setup_json(setup),
+    fkey = _hash("features", _code_version(), content_key(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
                  bool(pictures), bool(shared))

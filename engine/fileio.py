@@ -75,7 +75,7 @@ def _human(n: float) -> str:
 
 
 def ensure_free(folder, nbytes: int, what: str) -> None:
-    """Refuse, before writing, when ``folder``'s disk has less than ``nbytes`` (plus 1% and 1 MB) free.
+    """Refuse, before writing, when ``folder``'s disk has less than ``nbytes`` (plus 1% and 256 KB) free.
 
     Raises
     ------
@@ -89,7 +89,7 @@ def ensure_free(folder, nbytes: int, what: str) -> None:
         free = shutil.disk_usage(probe).free
     except OSError:
         return  # cannot tell: the writes themselves still report a full disk
-    need = int(nbytes * 1.01) + (1 << 20)
+    need = int(nbytes * 1.01) + (256 << 10)
     if free < need:
         raise DiskError(errno.ENOSPC, f"{folder}: {what} need {_human(need)} of disk, only {_human(free)} is free "
                                       "there; free some space or choose another output (cache) folder")

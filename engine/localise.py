@@ -765,13 +765,8 @@ class _Follower:
 
 
 def _cache_key(source, setup: dict) -> str:
-    path = Path(getattr(source, "path", ""))
-    try:
-        stamp = path.stat().st_mtime if path.is_file() else max(
-            (f.stat().st_mtime for f in path.iterdir()), default=0.0)
-    except OSError:
-        stamp = 0.0
-    return json.dumps({"version": VERSION, "path": str(path), "mtime": stamp, "n": len(source),
+    from .cachekey import content_key  # the frames' content, not their path or times
+    return json.dumps({"version": VERSION, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "fps": float(source.fps),
                        "setup": {k: (v if k == "frame" else [float(x) for x in v]) for k, v in setup.items()

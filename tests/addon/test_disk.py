@@ -59,10 +59,10 @@ def _litter(folder: Path) -> list:
     return litter
 
 
-@pytest.mark.parametrize("size", ["1m", "1800k"])
+@pytest.mark.parametrize("size", ["1m", "1500k"])
 def test_a_full_disk_ends_in_exit_2_with_a_message_and_no_litter(small_scene, tmpfs, size):
     # 1m: the free-space check refuses the matrices (their size is known before writing);
-    # 1800k: the matrices fit, a later write (pictures, result, report) meets the full disk.
+    # 1500k: the matrices fit, a later write (pictures, result, report) meets the full disk.
     out = tmpfs(size) / "run"
     res = _batch("--video", small_scene / "main", "--out", out, "--simulate-annotator",
                  small_scene / "truth.npz", "--no-render")

@@ -140,6 +140,8 @@ def test_cache_keeps_what_can_be_used_and_no_more(video, tmp_path):
     # Another video in the same folder is left alone...
     other = tmp_path / "other"
     shutil.copytree(video, other)
+    # (The cache is keyed on content: a byte-identical copy is the same video, so change a frame.)
+    cv2.imwrite(str(other / "00007.png"), draw(False, 1007))
     analyse(open_frames(other, fps=25), SETUP, cache_dir=cache, localisation=loc, pictures=False)
     # ...and new features of this video (another set-up) replace its old ones and their selections.
     moved = dict(SETUP, head=(HEAD[0] + 1.0, HEAD[1]))
