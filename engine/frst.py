@@ -63,7 +63,10 @@ def symmetry_per_radius(image, radii, alpha: float = 2.0, beta: float = 0.1, mod
         raise ValueError(f"radii must be integers >= 1, got {radii}")
     gx, gy = _gradient(image)
     h, w = gx.shape
-    mag = cv2.magnitude(gx, gy)
+    # Not cv2.magnitude: its SIMD and scalar paths round differently, and which one a pixel
+    # takes depends on the buffer's alignment, so the same frame gave values 6e-5 apart from
+    # run to run.  numpy's multiply, add and sqrt are correctly rounded on every path.
+    mag = np.sqrt(gx * gx + gy * gy)
     peak = float(mag.max())
     out = np.zeros((len(radii), h, w), np.float32)
     if peak <= 0:

@@ -94,3 +94,19 @@ def test_colour_input_and_bad_arguments():
         radial_symmetry(img, [5], mode="up")
     with pytest.raises(ValueError, match="radii"):
         radial_symmetry(img, [0])
+
+
+@pytest.mark.parametrize("offset", range(8))
+def test_the_same_image_gives_the_same_bits_wherever_it_lies_in_memory(offset):
+    # cv2.magnitude rounded differently on its SIMD and scalar paths, chosen by the buffer's
+    # alignment: the same frame gave values 6e-5 apart from run to run (issue 17).
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (90, 157)).astype(np.uint8)   # odd width: rows straddle SIMD lanes
+    reference = radial_symmetry(image, [3, 5])
+    buf = np.empty(image.size + 64, np.uint8)
+    moved = buf[offset:offset + image.size].reshape(image.shape)
+    moved[:] = image
+    assert np.array_equal(radial_symmetry(moved, [3, 5]), reference)
+    as_float = np.empty(image.size + 16, np.float32)[offset % 4:offset % 4 + image.size].reshape(image.shape)
+    as_float[:] = image
+    assert np.array_equal(radial_symmetry(as_float, [3, 5]), reference)
