@@ -122,10 +122,20 @@ LIMB_RANGE = (1e-6, 1e6)
 """Any unit is accepted, within these bounds (far from float under/overflow)."""
 
 
+_PLAIN = (int, float)  # exact types: bool is a subclass of int and must not pass
+
+
 def _point(value, where: str, size=None):
     """A mark ``[x, y]`` (pixels) or None (not marked) -> (x, y), NaN when not marked."""
     if value is None:
         return (np.nan, np.nan)
+    if type(value) is list and len(value) == 2:  # the common case, checked inline (40,000 keyframes)
+        x, y = value
+        if type(x) in _PLAIN and type(y) in _PLAIN and -MAX_COORD <= x <= MAX_COORD and -MAX_COORD <= y <= MAX_COORD:
+            x, y = float(x), float(y)
+            w, h = size if size is not None else (MAX_COORD / (1 + COORD_MARGIN),) * 2
+            if -COORD_MARGIN * w <= x <= (1 + COORD_MARGIN) * w and -COORD_MARGIN * h <= y <= (1 + COORD_MARGIN) * h:
+                return (x, y)  # (NaN fails the comparisons and takes the checked path)
     if size is None:
         low, high = (-MAX_COORD,) * 2, (MAX_COORD,) * 2
     else:
@@ -237,12 +247,13 @@ def _keyframe(row, source, size):
     if not isinstance(joints_in if joints_in is not None else {}, dict) or \
             not isinstance(depth_in if depth_in is not None else {}, dict):
         raise EngineError(f"{where}: 'joints' and 'depth' must map names to values")
-    joints = np.full((J, 2), np.nan)
+    # Plain lists, made arrays once for all keyframes (an item assignment per joint is slow).
+    joints = [(np.nan, np.nan)] * J
     for name, value in (joints_in or {}).items():
         if name not in JOINT_INDEX:
             raise EngineError(f"{where}: unknown joint {schema._show(name)}")
         joints[JOINT_INDEX[name]] = _point(value, f"{where}, joint {name}", size)
-    depth = np.zeros(L, np.int8)
+    depth = [0] * L
     for name, flag in (depth_in or {}).items():
         if name not in LINK_INDEX:
             raise EngineError(f"{where}: depth flag for unknown link {schema._show(name)}; links are {list(LINK_NAMES)}")
