@@ -155,7 +155,7 @@ def _index(value, where: str) -> int:
 def _version(doc, source):
     v = doc.get("version")
     if type(v) is not int or v != VERSION:  # True == 1 and 1.0 == 1: neither is the version
-        raise EngineError(f"{source}: version {schema._show(v)} is not supported (expected {VERSION})")
+        raise EngineError(f"{source}: version {schema.show(v)} is not supported (expected {VERSION})")
 
 
 def _joint_names(doc, source):
@@ -174,7 +174,7 @@ def _image_size(doc, source):
     if size is None:
         return None
     if not isinstance(size, (list, tuple)) or len(size) != 2:
-        raise EngineError(f"{source}: image_size must be [width, height] > 0, got {schema._show(size)}")
+        raise EngineError(f"{source}: image_size must be [width, height] > 0, got {schema.show(size)}")
     # 320.7 is no size: refused, never truncated to 320.
     w, h = (schema.whole(v, f"{source}: image_size must be [width, height] > 0; {name}", 1, MAX_IMAGE_SIDE,
                          what="it") for v, name in zip(size, ("width", "height")))
@@ -195,8 +195,8 @@ def _limb_lengths(doc, source):
     table = default_limb_lengths()
     given = {}
     for name, value in lengths.items():
-        if not schema._is_number(value):
-            raise EngineError(f"{source}: limb length of {name} must be a positive number, got {schema._show(value)}")
+        if not schema.is_number(value):
+            raise EngineError(f"{source}: limb length of {name} must be a positive number, got {schema.show(value)}")
         given[LINK_INDEX[name]] = schema.real(value, f"{source}: limb length of {name} must be a positive number "
                                                      f"in {LIMB_RANGE[0]:g}..{LIMB_RANGE[1]:g}", *LIMB_RANGE)
     ratios = {i: v / table[i] for i, v in given.items()}
@@ -233,7 +233,7 @@ def _parts(value, where):
     parts = ["upper", "lower"] if value is None else [value] if isinstance(value, str) else value
     if (not isinstance(parts, list) or not parts or len(parts) > 2
             or any(not isinstance(p, str) or p not in ("upper", "lower") for p in parts) or len(set(parts)) != len(parts)):
-        raise EngineError(f"{where}: parts must be 'upper' and/or 'lower' (not empty), got {schema._show(value)}")
+        raise EngineError(f"{where}: parts must be 'upper' and/or 'lower' (not empty), got {schema.show(value)}")
     return list(parts)
 
 
@@ -241,7 +241,7 @@ def _keyframe(row, source, size):
     """One keyframe entry -> (frame, joints (J, 2), depth (L,), parts). Unknown keys are ignored."""
     if not isinstance(row, dict) or "frame" not in row:
         raise EngineError(f"{source}: a keyframe entry has no 'frame'")
-    frame = _index(row["frame"], f"{source}: keyframe {schema._show(row['frame'])}")
+    frame = _index(row["frame"], f"{source}: keyframe {schema.show(row['frame'])}")
     where = f"{source}: keyframe {frame}"
     joints_in, depth_in = row.get("joints"), row.get("depth")
     if not isinstance(joints_in if joints_in is not None else {}, dict) or \
@@ -251,14 +251,14 @@ def _keyframe(row, source, size):
     joints = [(np.nan, np.nan)] * J
     for name, value in (joints_in or {}).items():
         if name not in JOINT_INDEX:
-            raise EngineError(f"{where}: unknown joint {schema._show(name)}")
+            raise EngineError(f"{where}: unknown joint {schema.show(name)}")
         joints[JOINT_INDEX[name]] = _point(value, f"{where}, joint {name}", size)
     depth = [0] * L
     for name, flag in (depth_in or {}).items():
         if name not in LINK_INDEX:
-            raise EngineError(f"{where}: depth flag for unknown link {schema._show(name)}; links are {list(LINK_NAMES)}")
+            raise EngineError(f"{where}: depth flag for unknown link {schema.show(name)}; links are {list(LINK_NAMES)}")
         if not isinstance(flag, str) or flag not in _DEPTH_WORDS:
-            raise EngineError(f"{where}, link {name}: depth must be 'toward' or 'away', got {schema._show(flag)}")
+            raise EngineError(f"{where}, link {name}: depth must be 'toward' or 'away', got {schema.show(flag)}")
         depth[LINK_INDEX[name]] = _DEPTH_WORDS[flag]
     return frame, joints, depth, _parts(row.get("parts"), where)
 

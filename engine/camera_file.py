@@ -28,7 +28,7 @@ def _only_numbers(value, depth: int = 3) -> bool:
         return True
     level = [value]
     for _ in range(depth + 1):
-        if all(schema._is_number(v) for v in level):
+        if all(schema.is_number(v) for v in level):
             return True
         if not all(isinstance(v, list) for v in level):
             return False
@@ -39,7 +39,7 @@ def _only_numbers(value, depth: int = 3) -> bool:
 def _array(value, where: str) -> np.ndarray:
     """A numeric array from JSON lists (refusing strings, booleans, ragged lists)."""
     if not _only_numbers(value):
-        raise EngineError(f"{where}: expected numbers (3x3, 3x3, 3 or per frame), got {schema._show(value)}")
+        raise EngineError(f"{where}: expected numbers (3x3, 3x3, 3 or per frame), got {schema.show(value)}")
     try:
         a = np.asarray(value)
     except (ValueError, TypeError, OverflowError):

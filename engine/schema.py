@@ -25,78 +25,63 @@ MAX_JSON_BYTES = 64 << 20
 """Largest JSON file read (64 MiB: about 200,000 fully annotated keyframes)."""
 
 
-def _is_number(value) -> bool:
+def is_number(value) -> bool:
+    """A real number given as a number: not a bool, not a string."""
     return isinstance(value, Real) and not isinstance(value, bool)
 
 
 def real(value, where: str, low: float = -math.inf, high: float = math.inf) -> float:
     """A finite real number in ``[low, high]``, as float."""
-    if not _is_number(value):
-        raise EngineError(f"{where}: expected a number, got {_show(value)}")
+    if not is_number(value):
+        raise EngineError(f"{where}: expected a number, got {show(value)}")
     try:
         x = float(value)
     except (OverflowError, ValueError):
-        raise EngineError(f"{where}: {_show(value)} is out of range") from None
+        raise EngineError(f"{where}: {show(value)} is out of range") from None
     if not math.isfinite(x):
-        raise EngineError(f"{where}: must be finite, got {_show(value)}")
+        raise EngineError(f"{where}: must be finite, got {show(value)}")
     if not low <= x <= high:
-        raise EngineError(f"{where}: {_show(value)} is outside {low:g}..{high:g}")
+        raise EngineError(f"{where}: {show(value)} is outside {low:g}..{high:g}")
     return x
 
 
 def whole(value, where: str, low: int = 0, high: int = 10 ** 9, what: str = "value") -> int:
     """A whole number in ``[low, high]``: an int, or a float with no fraction (3.0, not 3.7)."""
-    if not _is_number(value):
-        raise EngineError(f"{where}: {what} must be a whole number, got {_show(value)}")
+    if not is_number(value):
+        raise EngineError(f"{where}: {what} must be a whole number, got {show(value)}")
     if not isinstance(value, Integral):
         try:
             ok = math.isfinite(float(value)) and float(value) == int(value)
         except (OverflowError, ValueError):
             ok = False
         if not ok:
-            raise EngineError(f"{where}: {what} must be a whole number, got {_show(value)}")
+            raise EngineError(f"{where}: {what} must be a whole number, got {show(value)}")
     n = int(value)
     if n < low:
-        raise EngineError(f"{where}: {what} must be >= {low}, got {_show(value)}")
+        raise EngineError(f"{where}: {what} must be >= {low}, got {show(value)}")
     if n > high:
-        raise EngineError(f"{where}: {what} must be <= {high}, got {_show(value)}")
+        raise EngineError(f"{where}: {what} must be <= {high}, got {show(value)}")
     return n
 
 
 def pair(value, where: str, low=(-math.inf, -math.inf), high=(math.inf, math.inf)) -> tuple:
     """``[x, y]``: a list of exactly two finite numbers, each within its bounds."""
     if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise EngineError(f"{where}: expected [x, y], got {_show(value)}")
-    if not all(_is_number(v) for v in value):
-        raise EngineError(f"{where}: expected [x, y] as two numbers, got {_show(value)}")
+        raise EngineError(f"{where}: expected [x, y], got {show(value)}")
+    if not all(is_number(v) for v in value):
+        raise EngineError(f"{where}: expected [x, y] as two numbers, got {show(value)}")
     try:
         x, y = float(value[0]), float(value[1])
     except (OverflowError, ValueError):  # 10**400 is a number, but no float
-        raise EngineError(f"{where}: coordinates out of range, got {_show(value)}") from None
+        raise EngineError(f"{where}: coordinates out of range, got {show(value)}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
-        raise EngineError(f"{where}: coordinates must be finite, got {_show(value)}")
+        raise EngineError(f"{where}: coordinates must be finite, got {show(value)}")
     if not (low[0] <= x <= high[0] and low[1] <= y <= high[1]):
-        raise EngineError(f"{where}: {_show(value)} is outside x {low[0]:g}..{high[0]:g}, y {low[1]:g}..{high[1]:g}")
+        raise EngineError(f"{where}: {show(value)} is outside x {low[0]:g}..{high[0]:g}, y {low[1]:g}..{high[1]:g}")
     return x, y
 
 
-def word(value, where: str, allowed) -> str:
-    """One of the strings ``allowed``."""
-    if not isinstance(value, str) or value not in allowed:
-        raise EngineError(f"{where}: expected one of {sorted(allowed)}, got {_show(value)}")
-    return value
-
-
-def mapping(value, where: str, what: str = "an object") -> dict:
-    """A JSON object (dict with string keys); None reads as empty."""
-    if value is None:
-        return {}
-    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-        raise EngineError(f"{where}: must be {what}, got {type(value).__name__}")
-    return value
-
-
-def _show(value, limit: int = 60) -> str:
+def show(value, limit: int = 60) -> str:
     """A short repr: a fuzzed 10-MB string or a 1000-deep list must not flood the message."""
     try:
         text = repr(value)
@@ -121,7 +106,7 @@ def read_json_text(text: str, where: str):
     except RecursionError:
         raise EngineError(f"{where}: not valid JSON (lists or objects nested too deeply)") from None
     except ValueError as exc:  # JSONDecodeError is a ValueError; so are 5000-digit ints
-        raise EngineError(f"{where}: not valid JSON ({_show(str(exc), 120)})") from None
+        raise EngineError(f"{where}: not valid JSON ({show(str(exc), 120)})") from None
 
 
 def read_json_file(path, what: str, max_bytes: int = MAX_JSON_BYTES):
