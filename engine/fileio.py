@@ -136,7 +136,11 @@ def _lock(path):
     if fcntl is None:
         return None
     fd = os.open(path, os.O_RDONLY)
-    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:  # no locks on this file system (some network mounts): the file stays unlocked,
+        os.close(fd)  # and remove_stale_temps, unable to lock it either, leaves it alone
+        return None
     return fd
 
 
