@@ -9,7 +9,7 @@
 parts together) and draws the pictures (:mod:`engine.pictures`).
 
 Everything is cached in ``cache_dir`` (default ``<video>.keypose-cache/`` beside the video),
-keyed by a hash of the inputs (the video files' names, sizes and times, the set-up, a given
+keyed by a hash of the inputs (the frames' content, :func:`engine.cachekey.content_key`, the set-up, a given
 localisation), the parameters and the stage's source code, at two levels: *features* (localisation, regions, edge elements,
 matrices A, B, C) and *selection* (D, keyframes, pictures; depends on alpha, T, beta too).  An
 unchanged second run loads everything; a new alpha reuses the features; :func:`prune_cache`
@@ -140,23 +140,6 @@ def _hash(*parts) -> str:
             h.update(json.dumps(p, sort_keys=True, default=str).encode())
         h.update(b"|")
     return h.hexdigest()[:16]
-
-
-def _video_identity(source) -> list:
-    """Names, sizes and modification times of the files behind a source."""
-    path = Path(getattr(source, "path", ""))
-    if hasattr(source, "file"):  # a folder of images: every file counts
-        picked = [source.file(i) for i in range(len(source))]
-    else:
-        picked = [path]
-    ident = []
-    for f in picked:
-        try:
-            st = os.stat(f)
-            ident.append([str(Path(f).resolve()), st.st_size, st.st_mtime_ns])
-        except OSError:
-            ident.append([str(f), None, None])
-    return [ident, len(source), list(source.size), float(source.fps), int(getattr(source, "start", 0))]
 
 
 def _code_version() -> str:
