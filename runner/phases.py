@@ -33,7 +33,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..engine import EngineError, annotations as annotations_io, results
-from ..engine.fileio import atomic_write_json
+from ..engine.fileio import atomic_write_json, remove_stale_temps
 from .inputs import (annotated_mask, describe_incomplete, keyframe_parts, load_annotations, load_reference_camera,
                      load_truth, open_video, save_template, shift_frames, template)
 from .outputs import check_output_folder, clear_outputs, write_run_file
@@ -136,6 +136,8 @@ def prepare(settings: Settings, log: Callable[[str], None] = print) -> RunState:
     if settings.reference_camera:
         state.ref_camera = load_reference_camera(settings.reference_camera, source)
     state.ann_file = load_annotations(settings, source) if truth is None else None
+    for folder in {settings.out, settings.annotations.parent}:
+        remove_stale_temps(folder)  # temporary files of killed runs (a live run's are locked)
     if clear:
         clear_outputs(settings.out, keep=settings.annotations)
     settings.out.mkdir(parents=True, exist_ok=True)
@@ -215,8 +217,9 @@ def annotations_phase(state: RunState) -> Optional[annotations_io.Annotations]:
         ann_local.video = str(settings.video)
         annotations_io.save(shift_frames(ann_local, start), settings.annotations)
     else:
-        ann_local = shift_frames(state.ann_file if state.ann_file is not None else annotations_io.Annotations(),
-                                 -start)
+        ann_local = annotations_io.subset(
+            shift_frames(state.ann_file if state.ann_file is not None else annotations_io.Annotations(), -start),
+            0, len(source))
         complete = set(int(f) for f in np.asarray(ann_local.frames)[annotated_mask(ann_local, complete=True)])
         missing = [int(f) for f in needed if int(f) not in complete]
         if missing:

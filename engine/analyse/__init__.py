@@ -9,7 +9,7 @@
 parts together) and draws the pictures (:mod:`engine.pictures`).
 
 Everything is cached in ``cache_dir`` (default ``<video>.keypose-cache/`` beside the video),
-keyed by a hash of the inputs (the video files' names, sizes and times, the set-up, a given
+keyed by a hash of the inputs (the frames' content, :func:`engine.cachekey.content_key`, the set-up, a given
 localisation), the parameters and the stage's source code, at two levels: *features* (localisation, regions, edge elements,
 matrices A, B, C) and *selection* (D, keyframes, pictures; depends on alpha, T, beta too).  An
 unchanged second run loads everything; a new alpha reuses the features; :func:`prune_cache`

@@ -32,23 +32,6 @@ def _hash(*parts) -> str:
     return h.hexdigest()[:16]
 
 
-def _video_identity(source) -> list:
-    """Names, sizes and modification times of the files behind a source."""
-    path = Path(getattr(source, "path", ""))
-    if hasattr(source, "file"):  # a folder of images: every file counts
-        picked = [source.file(i) for i in range(len(source))]
-    else:
-        picked = [path]
-    ident = []
-    for f in picked:
-        try:
-            st = os.stat(f)
-            ident.append([str(Path(f).resolve()), st.st_size, st.st_mtime_ns])
-        except OSError:
-            ident.append([str(f), None, None])
-    return [ident, len(source), list(source.size), float(source.fps), int(getattr(source, "start", 0))]
-
-
 def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     here = Path(__file__).resolve().parents[1]   # engine/
