@@ -162,7 +162,8 @@ def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     here = Path(__file__).resolve().parent
     h = hashlib.sha1(str(VERSION).encode())
-    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "analyse"):
+    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "selection_checks",
+                 "analyse"):
         f = here / f"{name}.py"
         if f.exists():
             h.update(f.read_bytes())
@@ -317,7 +318,7 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     for part in PARTS:
         C = np.asarray(mats[part]["C"])
         b = beta.get(part) if isinstance(beta, dict) else beta
-        betas[part] = choose_beta(C, fps=fps) if b is None else float(b)
+        betas[part] = choose_beta(C, fps=fps, valid=valid) if b is None else float(b)
         matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
     report(prog, 1, 3, "keyframes")
     D = {part: matrices[part]["D"] for part in PARTS}
@@ -332,6 +333,8 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         if covered < np.ceil(alpha * N - 1e-9):
             warnings.append(f"{part} body: only {covered} of {N} frames can be represented or interpolated "
                             f"({covered / N:.1%} < alpha = {alpha:.0%}) because of flagged frames")
+    from .selection_checks import collapse_warnings
+    warnings += collapse_warnings(keysets, C, valid, fps, beta_given=beta is not None)
     report(prog, 2, 3, "keyframes")
     result = Analysis(n_frames=N, fps=fps, size=tuple(source.size), localisation=loc, upper=keysets["upper"],
                       lower=keysets["lower"], matrices=matrices, beta=betas, flags=flags, warnings=warnings,

@@ -125,7 +125,7 @@ BETA_PERCENTILE = 90
 """beta admits this share of the distances between frames 1/25 s apart."""
 
 
-def choose_beta(C: np.ndarray, fps=None) -> float:
+def choose_beta(C: np.ndarray, fps=None, valid=None) -> float:
     """The well-represented threshold beta, from the data.
 
     The paper wants ``C(i, j) < beta`` to mean "extremely likely the same pose" (section 4.2).
@@ -142,6 +142,9 @@ def choose_beta(C: np.ndarray, fps=None) -> float:
         Distance matrix (C or D of section 4.2), finite.
     fps : float, optional
         Frame rate (default 25).
+    valid : ndarray of shape (N,), bool, optional
+        Frames that were measured; pairs with a flagged frame are left out (their C sits at
+        the cap, and enough of them would push beta up to it: one keyframe for everything).
 
     Returns
     -------
@@ -155,6 +158,11 @@ def choose_beta(C: np.ndarray, fps=None) -> float:
     if s < 1:
         return 1.0  # one frame: any positive beta makes it well-represented by itself
     band = 0.5 * (np.diagonal(C, offset=s).astype(np.float64) + np.diagonal(C, offset=-s))
+    if valid is not None:
+        valid = np.asarray(valid, bool).reshape(n)
+        both = valid[:-s] & valid[s:]
+        if both.any():
+            band = band[both]
     beta = float(np.percentile(band, BETA_PERCENTILE))
     if not beta > 0:
         # Identical frames: beta must still admit D(k, k) = 0 and exact repeats.
@@ -371,12 +379,12 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
         raise EngineError(f"alpha must be in (0, 1], got {alpha}")
     T = scaled_T(fps, T)
     beta = dict(beta or {})
-    betas = {p: choose_beta(mats[p], fps=fps) if beta.get(p) is None else float(beta[p]) for p in parts}
+    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+    betas = {p: choose_beta(mats[p], fps=fps, valid=valid) if beta.get(p) is None else float(beta[p]) for p in parts}
     for p, b in betas.items():
         if not np.isfinite(b) or b <= 0:
             raise EngineError(f"beta{'' if len(parts) == 1 else f' ({p})'} must be a positive number, got {b}")
     need = int(np.ceil(alpha * n - 1e-9))
-    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
     if not valid.any():
         raise EngineError("no frame was measured (all failed to decode or lost the subject): no keyframes")
     # The most W u J can ever be: every valid frame well-represented.
