@@ -50,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shared-keyframes", action="store_true",
                    help="choose one keyframe set for both body parts together: fewer frames to annotate, "
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
+    p.add_argument("--keyframes", choices=("select", "annotated"), default="select",
+                   help="select (default): the frames already annotated are keyframes and the selection adds "
+                        "only those still needed; annotated: exactly the annotated frames")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
@@ -76,7 +79,7 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps)
+        render=not args.no_render, fps=args.fps, keyframes=args.keyframes)
 
 
 VERIFY_TILES = 24

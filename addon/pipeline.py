@@ -93,6 +93,7 @@ class Settings:
     verify_every: Optional[int] = None
     render: bool = True
     fps: Optional[float] = None
+    keyframes: str = "select"   # engine.keyframe_choice.USES: annotated frames kept (+ selection) or only them
 
     def __post_init__(self):
         self.video = Path(self.video)
@@ -421,9 +422,16 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     # --- phase one: analysis and keyframes.
     from ..engine.analyse import analyse
     cache = settings.out / "cache"
+    kept = None   # frames the person annotated: keyframes whatever the selection says
+    if ann_file is not None and truth is None:
+        marked_ann = shift_frames(ann_file, -start)
+        kept = [int(f) for f in np.asarray(marked_ann.frames)[annotated_mask(marked_ann)]] or None
+    if settings.keyframes == "annotated" and not kept:
+        raise BatchError(EXIT_BAD_INPUT, f"--keyframes annotated: {settings.annotations} has no annotated keyframe")
     try:
         analysis = timed("analyse", analyse, source, setup, cache_dir=cache, alpha=settings.alpha, T=settings.T,
-                         beta=settings.beta, shared=settings.shared_keyframes, progress=progress)
+                         beta=settings.beta, shared=settings.shared_keyframes, progress=progress,
+                         annotated=kept, keyframes=settings.keyframes)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
     for warning in getattr(analysis, "warnings", None) or []:

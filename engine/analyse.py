@@ -163,7 +163,7 @@ def _code_version() -> str:
     here = Path(__file__).resolve().parent
     h = hashlib.sha1(str(VERSION).encode())
     for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "selection_checks",
-                 "analyse"):
+                 "keyframe_choice", "analyse"):
         f = here / f"{name}.py"
         if f.exists():
             h.update(f.read_bytes())
@@ -236,7 +236,8 @@ def _localisation_load(arrays):
 # the stage
 
 def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, beta=None, progress=None,
-            localisation=None, pictures: bool = True, fps=None, shared: bool = False) -> Analysis:
+            localisation=None, pictures: bool = True, fps=None, shared: bool = False, annotated=None,
+            keyframes: str = "select") -> Analysis:
     """Localise, extract features, compute the distance matrices and select keyframes.
 
     Parameters
@@ -268,6 +269,11 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         draws on all of them (:func:`engine.keyframes.pool_keyframes`).  True: one selection
         for both parts together (:func:`engine.keyframes.select_shared_keyframes`): fewer
         frames to annotate, fewer key poses (BENCHMARKS.md, "Every keyframe for both body parts").
+    annotated : array_like of int, optional
+        Frames the person already annotated: always keyframes (:mod:`engine.keyframe_choice`).
+    keyframes : {"select", "annotated"}
+        ``"select"``: the annotated frames plus what the selection still needs;
+        ``"annotated"``: exactly the annotated frames.
 
     Returns
     -------
@@ -293,7 +299,8 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     fkey = _hash("features", _code_version(), _video_identity(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
-                 bool(pictures), bool(shared))
+                 bool(pictures), bool(shared),
+                 *([sorted(int(f) for f in annotated), keyframes] if annotated is not None or keyframes != "select" else []))
 
     vkey = _hash("video", _video_name(source))
     hit = load_analysis(cache, akey)
@@ -323,14 +330,13 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     report(prog, 1, 3, "keyframes")
     D = {part: matrices[part]["D"] for part in PARTS}
     C = {part: mats[part]["C"] for part in PARTS}
-    if shared:
-        keysets = select_shared_keyframes(D, alpha=alpha, T=T, beta=betas, valid=valid, assign_by=C)
-    else:
-        keysets = pool_keyframes({part: select_keyframes(D[part], alpha=alpha, T=T, beta=betas[part], valid=valid)
-                                  for part in PARTS}, D, assign_by=C, valid=valid)
+    from .keyframe_choice import choose_keyframes
+    keysets, kept_warnings = choose_keyframes(D, C, alpha, T, betas, valid, shared=shared, annotated=annotated,
+                                              use=keyframes)
+    warnings += kept_warnings
     for part in PARTS:
         covered = int(keysets[part].covered.sum())
-        if covered < np.ceil(alpha * N - 1e-9):
+        if covered < np.ceil(alpha * N - 1e-9) and keyframes == "select":
             warnings.append(f"{part} body: only {covered} of {N} frames can be represented or interpolated "
                             f"({covered / N:.1%} < alpha = {alpha:.0%}) because of flagged frames")
     from .selection_checks import collapse_warnings

@@ -291,7 +291,7 @@ def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
 
 
 def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=None,
-                     valid=None, progress=None, assign_by=None) -> KeyframeSet:
+                     valid=None, progress=None, assign_by=None, seed=None) -> KeyframeSet:
     """Greedy keyframe selection of equations (1)-(4), for one body part (the paper exactly).
 
     Parameters
@@ -317,6 +317,8 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     assign_by : ndarray of shape (N, N), optional
         The matrix each frame's closest keyframe is taken by (:func:`assign_keyframes`);
         default ``D``.
+    seed : array_like of int, optional
+        Keyframes chosen beforehand (:func:`select_shared_keyframes`).
 
     Returns
     -------
@@ -331,13 +333,13 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     most N steps.
     """
     sets = select_shared_keyframes({"part": D}, alpha=alpha, T=T, beta=None if beta is None else {"part": beta},
-                                   fps=fps, valid=valid, progress=progress,
+                                   fps=fps, valid=valid, progress=progress, seed=seed,
                                    assign_by=None if assign_by is None else {"part": assign_by})
     return sets["part"]
 
 
 def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps=None, valid=None,
-                            progress=None, assign_by=None) -> dict:
+                            progress=None, assign_by=None, seed=None) -> dict:
     """One set of keyframes that serves several body parts at once.
 
     A person annotating a keyframe marks all its joints (paper section 5), so a frame chosen
@@ -357,6 +359,9 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
         Each part's threshold; a missing part gets :func:`choose_beta` on its D.
     assign_by : dict of str -> ndarray of shape (N, N), optional
         Per part, the matrix each frame's closest keyframe is taken by; default its D.
+    seed : array_like of int, optional
+        Keyframes chosen beforehand (frames already annotated), measured frames: the greedy
+        starts from them and adds only what equation (1) still needs.
 
     Returns
     -------
@@ -394,8 +399,17 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
     # Who each candidate would well-represent: sparse rows of D < beta (valid frames, itself).
     near = {p: _neighbours(mats[p], betas[p], valid) for p in parts}
     W = {p: np.zeros(n, bool) for p in parts}
-    cost = {p: _gap_cost(W[p]) for p in parts}
     chosen: list[int] = []
+    # Frames the person already annotated come first: the greedy adds only what they leave.
+    for k in dict.fromkeys(int(f) for f in (() if seed is None else np.asarray(seed).ravel())):
+        if not 0 <= k < n or barred[k]:
+            raise EngineError(f"seed keyframe {k} is {'outside 0..' + str(n - 1) if not 0 <= k < n else 'flagged'}")
+        chosen.append(k)
+        for p in parts:
+            rows, cols = near[p]
+            lo, hi = np.searchsorted(rows, [k, k + 1])
+            W[p][cols[lo:hi]] = True
+    cost = {p: _gap_cost(W[p]) for p in parts}
     while True:
         covered = {p: int((W[p] | _interpolatable(W[p], T)).sum()) for p in parts}
         report(progress, min(min(covered.values()), need), need, "keyframes")

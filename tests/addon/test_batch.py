@@ -317,10 +317,16 @@ def test_missing_keyframes_stop_before_reconstructing_and_are_named(e2e, tmp_pat
     before = (out / "result.npz").stat().st_mtime_ns
     r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)  # same run: folder reused
     assert r.returncode == pipeline.EXIT_KEYFRAMES_MISSING == 5, r.stderr[-2000:]
-    assert f"frames {dropped}" in r.stderr and "Nothing was reconstructed" in r.stderr
+    assert "Nothing was reconstructed" in r.stderr
     assert (out / "result.npz").stat().st_mtime_ns == before
+    # The annotated frames stay keyframes; what the dropped one covered is asked for again
+    # (that frame, or whichever the selection now needs there), never an annotated frame.
+    asked = {int(f) for f in r.stderr.split("this run chose: frames ")[1].split(".")[0].split(", ")}
+    annotated = {k["frame"] for k in doc["keyframes"]}
+    assert asked and not asked & annotated
+    assert min(abs(f - dropped) for f in asked) <= 10, (asked, dropped)
     todo = annotations_io.load(out / "annotations.todo.json")
-    assert dropped in set(int(f) for f in todo.frames)
+    assert asked | annotated == set(int(f) for f in todo.frames)
     assert json.loads(ann.read_text()) == doc  # the person's file is not touched
 
 
@@ -359,6 +365,36 @@ def test_shared_keyframes_ask_for_no_more_frames(e2e, tmp_path):
     template = json.loads(ann.read_text())["keyframes"]
     assert 0 < len(template) <= len(per_part)
     assert all(sorted(k["parts"]) == ["lower", "upper"] for k in template)
+
+
+def test_a_new_selection_keeps_the_annotated_keyframes(e2e, tmp_path):
+    """Another alpha asks only for the frames the annotated ones leave; ``--keyframes annotated``
+    reconstructs from exactly the annotated frames."""
+    from keypose.engine import results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((out / "annotations.json").read_text())
+    annotated = sorted(k["frame"] for k in doc["keyframes"])
+    ann = tmp_path / "ann.json"
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", tmp_path / "a", "--annotations", ann, "--alpha", "0.995",
+               "--no-render")
+    assert r.returncode == pipeline.EXIT_KEYFRAMES_MISSING, r.stderr[-2000:]
+    todo = annotations_io.load(tmp_path / "a" / "annotations.todo.json")
+    new = set(int(f) for f in todo.frames) - set(annotated)
+    assert new and set(annotated) <= set(int(f) for f in todo.frames)
+    # Only the new frames are asked for: the message names none of the annotated ones.
+    asked = r.stderr.split("this run chose: frames ")[1].split(".")[0]
+    assert {int(f) for f in asked.replace(" ...", "").split(", ")} <= new
+    # Exactly the annotated frames, a subset of them here.
+    doc["keyframes"] = doc["keyframes"][::2]
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", tmp_path / "b", "--annotations", ann, "--keyframes", "annotated",
+               "--no-render")
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = results.load(tmp_path / "b" / "result.npz")
+    for part in ("upper", "lower"):
+        assert sorted(int(f) for f in result[f"keyframes_{part}"]) == sorted(k["frame"] for k in doc["keyframes"])
 
 
 def test_a_frame_range_keeps_video_numbering_and_a_blend_camera_works(e2e, tmp_path):
