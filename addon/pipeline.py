@@ -54,7 +54,7 @@ RUN_FORMAT = "keypose-batch-run"
 # Everything a run writes into its folder; --overwrite removes exactly these (never the
 # annotation file, wherever it is).
 OUTPUT_FILES = ("result.npz", "scene.blend", "scene.blend1", "motion.bvh", "report.html", "metrics.json",
-                "keyframes.png", "annotations.todo.json", RUN_FILE)
+                "keyframes.png", "annotations.todo.json", "setup_proposal.json", "setup_proposal.png", RUN_FILE)
 OUTPUT_DIRS = ("verify", "cache")
 
 
@@ -412,11 +412,13 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
             raise BatchError(EXIT_BAD_INPUT, f"{settings.annotations}: set-up frame {ann_file.setup['frame']} "
                                              f"is outside the video range {start}..{start + len(source) - 1}")
     else:
+        from .setup_proposal import propose
+        setup_frame, proposed = propose(source, settings, setup_frame, progress)
         save_template(template(source, ann_file, setup_frame, None), settings.annotations, setup_frame)
         write_run_file(settings, "annotate-setup")
         outcome.code = EXIT_ANNOTATE
         outcome.message = (f"Set-up needed: mark the head and both feet on frame {setup_frame} in "
-                           f"{settings.annotations} (template written), then run the same command again.")
+                           f"{settings.annotations} (template written){proposed}, then run the same command again.")
         return outcome
 
     # --- phase one: analysis and keyframes.

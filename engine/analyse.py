@@ -163,7 +163,7 @@ def _code_version() -> str:
     here = Path(__file__).resolve().parent
     h = hashlib.sha1(str(VERSION).encode())
     for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "selection_checks",
-                 "keyframe_choice", "analyse"):
+                 "keyframe_choice", "setup_check", "person", "analyse"):
         f = here / f"{name}.py"
         if f.exists():
             h.update(f.read_bytes())
@@ -366,6 +366,8 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
     _remove(_features_paths(cache, fkey)[1])
     if localisation is None:
         from .localise import localise
+        from .setup_check import check_setup
+        warnings.extend(check_setup(source, setup, progress=scaled(progress, 0.0, 0.02)))
         cache.mkdir(parents=True, exist_ok=True)
         localisation = localise(source, setup, progress=scaled(progress, 0.0, 0.45), cache=cache / "localisation.npz")
     loc = localisation

@@ -830,7 +830,8 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
         hit = load_localisation(cache, key)
         if hit is not None:
             return hit
-    model = learn_head_feet(source.read(frame), setup)
+    from .setup_check import learn_subject  # local surround when the frame-wide colours fail
+    model = learn_subject(source.read(frame), setup)[0]
     follow = _Follower(model, source.fps, source.size)
     cands = []
     label = "localising head and feet"
