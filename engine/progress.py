@@ -35,7 +35,7 @@ def scaled(progress: Optional[ProgressFn], start: float, stop: float, total: int
 class ConsoleProgress:
     """Prints ``label  done/total  rate/s  ETA`` to stderr, at most every ``interval`` seconds."""
 
-    def __init__(self, stream=sys.stderr, interval: float = 0.5):
+    def __init__(self, stream=None, interval: float = 0.5):
         self.stream = stream
         self.interval = interval
         self._label = None
@@ -58,5 +58,7 @@ class ConsoleProgress:
         rate_text = f"{rate:8.1f}/s" if rate == rate else "       ?/s"
         eta = f"{left:6.1f}s left" if left == left else "   ?   left"
         end = "\n" if done >= total else "\r"
-        self.stream.write(f"{label:<28s} {done:>6d}/{total:<6d} {rate_text} {eta}{end}")
-        self.stream.flush()
+        # sys.stderr looked up now, not at import: it may have been replaced since (a test's capture)
+        stream = self.stream if self.stream is not None else sys.stderr
+        stream.write(f"{label:<28s} {done:>6d}/{total:<6d} {rate_text} {eta}{end}")
+        stream.flush()

@@ -146,7 +146,8 @@ def test_output_folder_of_another_run_exits_4_and_overwrite_keeps_annotations(tm
 
 def test_overwrite_checks_inputs_before_deleting(tmp_path, capsys, frames_dir):
     out = tmp_path / "out"
-    assert _run(capsys, "--video", frames_dir, "--out", out, "--frames", "0:3")[0] == 3
+    r = _run(capsys, "--video", frames_dir, "--out", out, "--frames", "0:3")
+    assert r[0] == 3, r[2]
     (out / "result.npz").write_bytes(b"a previous result")
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(_doc(version=7)))
