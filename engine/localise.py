@@ -830,8 +830,9 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
         hit = load_localisation(cache, key)
         if hit is not None:
             return hit
-    from .setup_check import learn_subject  # local surround when the frame-wide colours fail
-    model = learn_subject(source.read(frame), setup)[0]
+    from .setup_check import learn_subject, person_gate  # local surround when the frame-wide colours fail
+    model, notes, _ = learn_subject(source.read(frame), setup)
+    gate = person_gate(model, notes, source.size)   # cluttered footage: candidates inside the person's box
     follow = _Follower(model, source.fps, source.size)
     cands = []
     label = "localising head and feet"
@@ -842,6 +843,8 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
             follow.misses += 1
         else:
             hw, fw = follow.windows()
+            if gate is not None:
+                hw, fw = gate.windows(i, image, hw, fw)
             c = detect_candidates(image, model, follow.scale, head_window=hw, feet_window=fw)
             follow.update(c)
         cands.append(c)

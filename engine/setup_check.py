@@ -188,3 +188,17 @@ def draw_marks(image: np.ndarray, marks: dict, path) -> None:
     ok, buf = cv2.imencode(".png", big)
     if ok:
         atomic_write_bytes(path, buf.tobytes())
+
+
+def person_gate(model, notes: list, size):
+    """The person region gating the tracker's candidates, on footage that needed the local
+    surround (the frame-wide colours recur in the background), else None (unchanged tracking).
+
+    Returns
+    -------
+    engine.person_gate.PersonGate or None
+    """
+    if not notes:
+        return None
+    from .person_gate import PersonGate
+    return PersonGate(model.setup, model.height, size)

@@ -81,3 +81,20 @@ def test_real_footage_gets_past_setup_and_the_detector_proposes_marks():
     H = L.estimate_height(setup)
     for name in ("head", "l_foot", "r_foot"):
         assert np.linalg.norm(np.subtract(marks[name], setup[name])) < 0.05 * H, (name, marks[name])
+
+
+def test_person_gate_keeps_the_head_search_on_the_person():
+    from keypose.engine.person_gate import PersonGate
+    from keypose.engine.setup_check import person_gate
+    img = cluttered()
+    cv2.circle(img, (290, 40), 13, SKIN, -1)        # a head-like skin blob in the crowd
+    model, notes, _ = learn_subject(img, SETUP)
+    gate = person_gate(model, notes, (320, 300))
+    assert isinstance(gate, PersonGate)             # cluttered: gated
+    hw, fw = gate.windows(1, img, None, None)       # the tracker lost the subject: whole frame
+    cand = L.detect_candidates(img, model, model.height, head_window=hw, feet_window=fw)
+    assert np.linalg.norm(cand.head[0] - HEAD) < 4
+    assert not (np.linalg.norm(cand.head - (290, 40), axis=1) < 10).any()
+    # Footage the frame-wide colours handle is tracked as before: no gate.
+    plain = cluttered(lettering=False)
+    assert person_gate(*learn_subject(plain, SETUP)[:2], (320, 300)) is None
