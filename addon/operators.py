@@ -112,7 +112,8 @@ def analysis_inputs(context) -> dict:
     return dict(video=str(tracks.video_path(s.clip)), setup=_setup_or_error(s.clip, s),
                 cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha, shared=s.shared_keyframes,
                 T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta,
-                fps=tracks.clip_fps(s.clip, context.scene))
+                fps=tracks.clip_fps(s.clip, context.scene),
+                annotated=tracks.annotated_frames(s.clip) or None)   # annotated frames stay keyframes
 
 
 def run_analyse(inputs: dict, progress=None):
@@ -271,6 +272,35 @@ class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
 
 
 # --------------------------------------------------------------------------- annotate
+class KEYPOSE_OT_use_frame_as_keyframe(bpy.types.Operator):
+    """Add the current frame to the keyframe list to annotate it; once annotated, every later analysis keeps it"""
+    bl_idname = "keypose.use_frame_as_keyframe"
+    bl_label = "Use This Frame as a Keyframe"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        if not _need_clip(cls, context):
+            return False
+        if _current_item(context) is not None:
+            cls.poll_message_set("this frame is already a keyframe")
+            return False
+        return True
+
+    def execute(self, context):
+        s = settings_of(context)
+        frame = current_frame(context)
+        if not 0 <= frame < s.clip.frame_duration:
+            self.report({'ERROR'}, f"frame {frame} is outside the clip")
+            return {'CANCELLED'}
+        it = tracks.ensure_keyframe_item(s, frame)
+        it.upper = it.lower = False
+        it.kept = True            # the person's choice, not the analysis'
+        s.keyframe_index = [k.frame for k in s.keyframes].index(frame)
+        self.report({'INFO'}, f"frame {frame} added to the keyframes: place its joint markers")
+        return {'FINISHED'}
+
+
 def _current_item(context):
     s = settings_of(context)
     frame = current_frame(context)
@@ -741,7 +771,7 @@ class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):
 
 CLASSES = (
     KEYPOSE_OT_load_clip, KEYPOSE_OT_add_setup_tracks, KEYPOSE_OT_learn_subject,
-    KEYPOSE_OT_find_keyframes, KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_propose_joints,
+    KEYPOSE_OT_find_keyframes, KEYPOSE_OT_use_frame_as_keyframe, KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_propose_joints,
     KEYPOSE_OT_toggle_depth, KEYPOSE_OT_preview_lift, KEYPOSE_OT_reset_lengths,
     KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
     KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,

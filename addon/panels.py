@@ -96,6 +96,7 @@ class KEYPOSE_PT_annotate(_ClipPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("keypose.add_joint_markers", icon='ADD')
         row.operator("keypose.propose_joints", icon='AUTO')
+        layout.operator("keypose.use_frame_as_keyframe", icon='KEYFRAME')
         item = s.keyframes[s.keyframe_index] if 0 <= s.keyframe_index < len(s.keyframes) else None
         if item is not None:
             box = layout.box()
