@@ -27,6 +27,8 @@ FEET_ABOVE_SOLE = 0.03
 FEET_APART = 0.09            # each foot this far (x height) from the box's centre line
 UPRIGHT_ASPECT = 1.6         # a standing person's box is at least this much taller than wide
 SAMPLES = 30                 # frames examined to propose a set-up frame
+SMALL_ROWS = 240             # frames with fewer rows are enlarged x2 for the detector
+WORK_ROWS = 480              # larger frames are shrunk to this many rows
 
 
 @dataclass
@@ -99,8 +101,9 @@ def detect_people(image: np.ndarray, faces: bool = True) -> list:
     """
     h, w = image.shape[:2]
     # The detector needs a person of ~96 px: small frames are enlarged (a 256-row frame of
-    # broadcast video holds a person of ~180 px, a 180-row one of ~80).
-    up = 2.0 if h < 2.2 * HOG_WINDOW[1] * 0.75 and h < 240 else 1.0
+    # broadcast video holds a person of ~180 px, a 180-row one of ~80); large ones are shrunk
+    # to WORK_ROWS, where a broadcast person still clears 96 px, as HOG's cost grows with area.
+    up = 2.0 if h < SMALL_ROWS else min(1.0, WORK_ROWS / h)
     work = cv2.resize(image, None, fx=up, fy=up, interpolation=cv2.INTER_LINEAR) if up != 1 else image
     rects, weights = _hog().detectMultiScale(work, winStride=(4, 4), padding=(16, 16), scale=1.05)
     people = []

@@ -1,0 +1,21 @@
+"""Real broadcast footage end to end: clean_and_jerk gets past set-up, and the transferred 2D
+joints beat interpolating the keyframe clicks on hand-clicked frames (bench/real.py)."""
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+from bench import real  # noqa: E402
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not real.VIDEO.exists(), reason="needs ../shared/data/real/clean_and_jerk.mp4")]
+
+
+def test_clean_and_jerk_transfer_beats_interpolation(tmp_path):
+    res = real.run(tmp_path, log=lambda *a: None)
+    assert res["keyframes"] < 0.2 * res["frames"]
+    t, i = res["transfer"], res["interpolation"]
+    assert t["pck10"] > i["pck10"] and t["pck5"] > i["pck5"], res
+    assert res["transfer_moving"]["pck5"] > res["interpolation_moving"]["pck5"], res
