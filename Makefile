@@ -7,7 +7,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv browser test test-engine demo bench scene extension clean
+.PHONY: venv browser test test-real test-engine demo bench scene extension clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,9 @@ browser:
 test: $(STAMP) browser
 	ln -sfn $(VENV) .venv
 	$(PY) -m pytest -q tests
+
+test-real: $(STAMP)
+	KEYPOSE_REAL=1 $(PY) -m pytest -q tests/addon/test_real_footage.py
 
 test-engine: $(STAMP)
 	$(PY) -m pytest -q tests/engine

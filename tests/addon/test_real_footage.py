@@ -1,5 +1,9 @@
 """Real broadcast footage end to end: clean_and_jerk gets past set-up, and the transferred 2D
-joints beat interpolating the keyframe clicks on hand-clicked frames (bench/real.py)."""
+joints beat interpolating the keyframe clicks on hand-clicked frames (bench/real.py).
+
+About 70 s on the 2-core machine, so outside ``make test``: ``make test-real`` runs it
+(``KEYPOSE_REAL=1``)."""
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +14,7 @@ sys.path.insert(0, str(ROOT))
 from bench import real  # noqa: E402
 
 pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not os.environ.get("KEYPOSE_REAL"), reason="make test-real (KEYPOSE_REAL=1)"),
               pytest.mark.skipif(not real.VIDEO.exists(), reason="needs ../shared/data/real/clean_and_jerk.mp4")]
 
 
