@@ -56,6 +56,8 @@ RUN_FORMAT = "keypose-batch-run"
 OUTPUT_FILES = ("result.npz", "scene.blend", "scene.blend1", "motion.bvh", "report.html", "metrics.json",
                 "keyframes.png", "annotations.todo.json", "setup_proposal.json", "setup_proposal.png", RUN_FILE)
 OUTPUT_DIRS = ("verify", "cache")
+CHECK_VIEWS = 12
+"""Frames shown from the side and from above (verify/check_*.png, in the report)."""
 
 
 class BatchError(Exception):
@@ -512,6 +514,11 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     result_path = settings.out / "result.npz"
     timed("save", results.save, result_path, **arrays)
     outcome.paths["result"] = result_path
+    if settings.render:   # side and top views of the 3D: what one camera cannot show
+        from ..engine.check_views import write_check_views
+        checks = timed("verify", write_check_views, source, arrays["joints_2d"], arrays["joints_3d"],
+                       settings.out / "verify", max(1, len(source) // CHECK_VIEWS), first_frame=start)
+        outcome.paths["check_sheet"] = checks["sheet"]
 
     # --- Blender: armature, BVH, verification renders.
     if blender_steps is not None:
@@ -627,12 +634,19 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
         headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
     verify = outcome.paths.get("verify_sheet")
+    check = outcome.paths.get("check_sheet")
+    extra = [("The 3D from the side and from above",
+              "Input frame with its 2D joints | the reconstruction seen from the person's side | seen from "
+              "above, one scale for the clip: depth errors (a knee toward the camera, a limb flipped front to "
+              "back) that the input view cannot show.", [(Path(check), "check views")])] \
+        if check and Path(check).exists() else []
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
                                headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
                                per_frame_error=per_frame or None,
                                annotated_frames=np.asarray(arrays.get("annotated_frames", [])),
                                confidence=arrays.get("confidence"),
-                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes)
+                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes,
+                               extra=extra)
 
 
 # ------------------------------------------------------------------------------ reference camera

@@ -234,6 +234,10 @@ def test_batch_end_to_end_writes_every_output(e2e):
     tiles = sorted((out / "verify").glob("frame_*.png"))
     sheet = cv2.imread(str(out / "verify" / "contact_sheet.png"))
     assert len(tiles) >= 10 and sheet is not None and sheet.shape[1] > 600
+    # Side and top views of the 3D beside the input frame, with no second camera needed.
+    checks = sorted((out / "verify").glob("check_*.png"))
+    assert len(checks) >= 10 and cv2.imread(str(out / "verify" / "check_sheet.png")) is not None
+    assert "The 3D from the side and from above" in (out / "report.html").read_text()
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames"] == n and metrics["annotated_frames"] == len(annotated)
     # Progress went to stderr with a rate and time left; the summary to stdout.
