@@ -113,7 +113,13 @@ def analysis_inputs(context) -> dict:
                 cache_dir=str(abspath(s.cache_dir)), alpha=s.alpha, shared=s.shared_keyframes,
                 T=None if s.use_auto_T else s.T, beta=None if s.use_auto_beta else s.beta,
                 fps=tracks.clip_fps(s.clip, context.scene),
-                annotated=tracks.annotated_frames(s.clip) or None)   # annotated frames stay keyframes
+                annotated=annotated_keyframes(s) or None)   # annotated frames stay keyframes
+
+
+def annotated_keyframes(s) -> list:
+    """Frames of the keyframe list with a joint marked (a track's own first marker elsewhere is not one)."""
+    marked = set(tracks.annotated_frames(s.clip))
+    return sorted(it.frame for it in s.keyframes if it.frame in marked)
 
 
 def run_analyse(inputs: dict, progress=None):

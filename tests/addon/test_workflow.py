@@ -89,14 +89,16 @@ def test_find_keyframes_fills_the_list_and_keeps_markers(clip, truth, cache_dir)
     frames = [it.frame for it in s.keyframes]
     assert frames == sorted(frames) and 3 in frames
     assert any(it.upper for it in s.keyframes) and any(it.lower for it in s.keyframes)
-    # ... it is a keyframe of the analysis, whatever the selection would have chosen
-    assert not s.keyframes[frames.index(3)].kept and s.keyframes[frames.index(3)].upper
+    assert s.keyframes[frames.index(3)].kept
     assert s.beta_default > 0
     assert s.T_default == round(10 * float(truth["fps"]) / 25)         # the paper's T = 10 at 25 fps
     assert any(i.name.startswith("matrix_") for i in bpy.data.images)        # pictures in the Image Editor
     # the head marker of frame 3 is still there after a second analysis
     assert bpy.ops.keypose.find_keyframes() == {'FINISHED'}
     assert np.allclose(tracks.joints_at(clip, 3)[0], (100.0, 50.0), atol=1e-3)
+    # ... and, being annotated and in the list, it is now a keyframe of the analysis itself
+    item = next(it for it in s.keyframes if it.frame == 3)
+    assert not item.kept and item.upper and item.lower
     # Any frame can be made a keyframe by hand: it joins the list, to be annotated.
     free = next(f for f in range(len(truth["frames"])) if f not in frames)
     bpy.context.scene.frame_current = tracks.engine_to_scene_frame(clip, free)
