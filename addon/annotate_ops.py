@@ -13,6 +13,35 @@ from .opsupport import _need_clip, _need_keyframes, analysis_inputs, current_fra
 
 
 # --------------------------------------------------------------------------- annotate
+class KEYPOSE_OT_use_frame_as_keyframe(bpy.types.Operator):
+    """Add the current frame to the keyframe list to annotate it; once annotated, every later analysis keeps it"""
+    bl_idname = "keypose.use_frame_as_keyframe"
+    bl_label = "Use This Frame as a Keyframe"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        if not _need_clip(cls, context):
+            return False
+        if _current_item(context) is not None:
+            cls.poll_message_set("this frame is already a keyframe")
+            return False
+        return True
+
+    def execute(self, context):
+        s = settings_of(context)
+        frame = current_frame(context)
+        if not 0 <= frame < s.clip.frame_duration:
+            self.report({'ERROR'}, f"frame {frame} is outside the clip")
+            return {'CANCELLED'}
+        it = tracks.ensure_keyframe_item(s, frame)
+        it.upper = it.lower = False
+        it.kept = True            # the person's choice, not the analysis'
+        s.keyframe_index = [k.frame for k in s.keyframes].index(frame)
+        self.report({'INFO'}, f"frame {frame} added to the keyframes: place its joint markers")
+        return {'FINISHED'}
+
+
 def _current_item(context):
     s = settings_of(context)
     frame = current_frame(context)

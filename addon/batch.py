@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
     p.add_argument("--joints-2d", default="transfer", help="where every frame's 2D joints come from "
                                                           "(runner.providers; default transfer: the paper's)")
+    p.add_argument("--keyframes", choices=("select", "annotated"), default="select",
+                   help="select (default): the frames already annotated are keyframes and the selection adds "
+                        "only those still needed; annotated: exactly the annotated frames")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
@@ -73,7 +76,8 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=runner.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d)
+        render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d,
+        keyframes=args.keyframes)
 
 
 VERIFY_TILES = 24

@@ -22,7 +22,8 @@ from ..engine.annotations import SETUP_MARKS
 from .annotate_ops import PREVIEW_NAME  # noqa: F401  (the preview armature's name)
 from .annotate_ops import (
     KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations,
-    KEYPOSE_OT_preview_lift, KEYPOSE_OT_propose_joints, KEYPOSE_OT_reset_lengths, KEYPOSE_OT_toggle_depth)
+    KEYPOSE_OT_preview_lift, KEYPOSE_OT_propose_joints, KEYPOSE_OT_reset_lengths, KEYPOSE_OT_toggle_depth,
+    KEYPOSE_OT_use_frame_as_keyframe)
 from .opsupport import (
     _need_armature, _need_clip, _need_keyframes, _need_setup, _setup_or_error, abspath, analysis_inputs,
     current_frame, run_analyse, settings_of)
@@ -413,7 +414,8 @@ class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):
 
 CLASSES = (
     KEYPOSE_OT_load_clip, KEYPOSE_OT_add_setup_tracks, KEYPOSE_OT_learn_subject,
-    KEYPOSE_OT_find_keyframes, KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_propose_joints,
+    KEYPOSE_OT_find_keyframes, KEYPOSE_OT_use_frame_as_keyframe, KEYPOSE_OT_add_joint_markers,
+    KEYPOSE_OT_propose_joints,
     KEYPOSE_OT_toggle_depth, KEYPOSE_OT_preview_lift, KEYPOSE_OT_reset_lengths,
     KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
     KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,

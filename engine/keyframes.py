@@ -23,91 +23,16 @@ selection's "same pose" test, as in the paper).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from . import EngineError
 
 REFERENCE_FPS = 25.0
 """The frame rate at which the paper's T = 10 was set."""
-REFERENCE_T = 10
 _CHUNK_ELEMENTS = 1 << 22  # rows x N of D compared with beta at a time: bounded memory for large N
 
 
-@dataclass
-class KeyframeSet:
-    """Keyframes chosen for one body part, and how every frame relates to them.
-
-    Attributes
-    ----------
-    frames : ndarray of shape (K,), int
-        Keyframe indices, sorted ascending, unique.
-    assign : ndarray of shape (N,), int
-        Index into ``frames`` of each frame's closest keyframe by ``D(k, i)`` (an unmeasured
-        frame takes that of the nearest measured frame in time).
-    well : ndarray of shape (N,), bool
-        W: frames within ``beta`` of some keyframe (keyframes included).
-    interp : ndarray of shape (N,), bool
-        J: frames not in W lying between two frames of W fewer than ``T`` frames apart.
-    beta : float
-        Well-represented threshold used.
-    cost : float
-        Final ``C_K`` of equation (2), ends treated as in the module docstring.
-    T : int
-        Interpolation span in frames of this sequence.
-    alpha : float
-        Required share of W u J.
-    order : ndarray of shape (K,), int
-        Keyframe indices in the order the greedy picked them (first = most useful).
-    chosen : ndarray of shape (K,), bool
-        Which of ``frames`` this part's own selection chose (all, unless pooled with another
-        part's by :func:`pool_keyframes`); None means all.
-    """
-    frames: np.ndarray
-    assign: np.ndarray
-    well: np.ndarray
-    interp: np.ndarray
-    beta: float
-    cost: float
-    T: int = REFERENCE_T
-    alpha: float = 0.95
-    order: np.ndarray = None
-    chosen: np.ndarray = None
-
-    @property
-    def own_frames(self) -> np.ndarray:
-        """(K_own,) int: the keyframes this part's own selection chose."""
-        return self.frames if self.chosen is None else self.frames[np.asarray(self.chosen, bool)]
-
-    @property
-    def covered(self) -> np.ndarray:
-        """(N,) bool: W u J."""
-        return self.well | self.interp
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.assign.shape[0])
-
-    def to_arrays(self, prefix: str = "") -> dict:
-        """Arrays for ``np.savez`` (inverse: :func:`from_arrays`)."""
-        return {f"{prefix}frames": self.frames, f"{prefix}assign": self.assign,
-                f"{prefix}well": self.well, f"{prefix}interp": self.interp,
-                f"{prefix}order": self.order,
-                f"{prefix}chosen": np.ones(len(self.frames), bool) if self.chosen is None else self.chosen,
-                f"{prefix}scalars": np.array([self.beta, self.cost, self.T, self.alpha], np.float64)}
-
-
-def from_arrays(arrays, prefix: str = "") -> KeyframeSet:
-    """Rebuild a :class:`KeyframeSet` from :meth:`KeyframeSet.to_arrays` output (or an npz)."""
-    beta, cost, T, alpha = (float(v) for v in arrays[f"{prefix}scalars"])
-    return KeyframeSet(frames=np.asarray(arrays[f"{prefix}frames"], np.int64),
-                       assign=np.asarray(arrays[f"{prefix}assign"], np.int64),
-                       well=np.asarray(arrays[f"{prefix}well"], bool),
-                       interp=np.asarray(arrays[f"{prefix}interp"], bool),
-                       beta=beta, cost=cost, T=int(T), alpha=alpha,
-                       order=np.asarray(arrays[f"{prefix}order"], np.int64),
-                       chosen=np.asarray(arrays[f"{prefix}chosen"], bool) if f"{prefix}chosen" in arrays else None)
+from .keyframeset import REFERENCE_T, KeyframeSet, from_arrays  # noqa: F401  (the public names stay here)
 
 
 def scaled_T(fps=None, T=None) -> int:
@@ -125,7 +50,7 @@ BETA_PERCENTILE = 90
 """beta admits this share of the distances between frames 1/25 s apart."""
 
 
-def choose_beta(C: np.ndarray, fps=None) -> float:
+def choose_beta(C: np.ndarray, fps=None, valid=None) -> float:
     """The well-represented threshold beta, from the data.
 
     The paper wants ``C(i, j) < beta`` to mean "extremely likely the same pose" (section 4.2).
@@ -142,6 +67,9 @@ def choose_beta(C: np.ndarray, fps=None) -> float:
         Distance matrix (C or D of section 4.2), finite.
     fps : float, optional
         Frame rate (default 25).
+    valid : ndarray of shape (N,), bool, optional
+        Frames that were measured; pairs with a flagged frame are left out (their C sits at
+        the cap, and enough of them would push beta up to it: one keyframe for everything).
 
     Returns
     -------
@@ -155,6 +83,11 @@ def choose_beta(C: np.ndarray, fps=None) -> float:
     if s < 1:
         return 1.0  # one frame: any positive beta makes it well-represented by itself
     band = 0.5 * (np.diagonal(C, offset=s).astype(np.float64) + np.diagonal(C, offset=-s))
+    if valid is not None:
+        valid = np.asarray(valid, bool).reshape(n)
+        both = valid[:-s] & valid[s:]
+        if both.any():
+            band = band[both]
     beta = float(np.percentile(band, BETA_PERCENTILE))
     if not beta > 0:
         # Identical frames: beta must still admit D(k, k) = 0 and exact repeats.
@@ -283,7 +216,7 @@ def _interpolatable(W: np.ndarray, T: int) -> np.ndarray:
 
 
 def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=None,
-                     valid=None, progress=None, assign_by=None) -> KeyframeSet:
+                     valid=None, progress=None, assign_by=None, seed=None) -> KeyframeSet:
     """Greedy keyframe selection of equations (1)-(4), for one body part (the paper exactly).
 
     Parameters
@@ -309,6 +242,8 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     assign_by : ndarray of shape (N, N), optional
         The matrix each frame's closest keyframe is taken by (:func:`assign_keyframes`);
         default ``D``.
+    seed : array_like of int, optional
+        Keyframes chosen beforehand (:func:`select_shared_keyframes`).
 
     Returns
     -------
@@ -323,13 +258,13 @@ def select_keyframes(D: np.ndarray, alpha: float = 0.95, T=None, beta=None, fps=
     most N steps.
     """
     sets = select_shared_keyframes({"part": D}, alpha=alpha, T=T, beta=None if beta is None else {"part": beta},
-                                   fps=fps, valid=valid, progress=progress,
+                                   fps=fps, valid=valid, progress=progress, seed=seed,
                                    assign_by=None if assign_by is None else {"part": assign_by})
     return sets["part"]
 
 
 def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps=None, valid=None,
-                            progress=None, assign_by=None) -> dict:
+                            progress=None, assign_by=None, seed=None) -> dict:
     """One set of keyframes that serves several body parts at once.
 
     A person annotating a keyframe marks all its joints (paper section 5), so a frame chosen
@@ -349,6 +284,9 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
         Each part's threshold; a missing part gets :func:`choose_beta` on its D.
     assign_by : dict of str -> ndarray of shape (N, N), optional
         Per part, the matrix each frame's closest keyframe is taken by; default its D.
+    seed : array_like of int, optional
+        Keyframes chosen beforehand (frames already annotated), measured frames: the greedy
+        starts from them and adds only what equation (1) still needs.
 
     Returns
     -------
@@ -371,12 +309,12 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
         raise EngineError(f"alpha must be in (0, 1], got {alpha}")
     T = scaled_T(fps, T)
     beta = dict(beta or {})
-    betas = {p: choose_beta(mats[p], fps=fps) if beta.get(p) is None else float(beta[p]) for p in parts}
+    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+    betas = {p: choose_beta(mats[p], fps=fps, valid=valid) if beta.get(p) is None else float(beta[p]) for p in parts}
     for p, b in betas.items():
         if not np.isfinite(b) or b <= 0:
             raise EngineError(f"beta{'' if len(parts) == 1 else f' ({p})'} must be a positive number, got {b}")
     need = int(np.ceil(alpha * n - 1e-9))
-    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
     if not valid.any():
         raise EngineError("no frame was measured (all failed to decode or lost the subject): no keyframes")
     # The most W u J can ever be: every valid frame well-represented.
@@ -386,8 +324,17 @@ def select_shared_keyframes(D: dict, alpha: float = 0.95, T=None, beta=None, fps
     # Who each candidate would well-represent: sparse rows of D < beta (valid frames, itself).
     near = {p: _neighbours(mats[p], betas[p], valid) for p in parts}
     W = {p: np.zeros(n, bool) for p in parts}
-    cost = {p: _gap_cost(W[p]) for p in parts}
     chosen: list[int] = []
+    # Frames the person already annotated come first: the greedy adds only what they leave.
+    for k in dict.fromkeys(int(f) for f in (() if seed is None else np.asarray(seed).ravel())):
+        if not 0 <= k < n or barred[k]:
+            raise EngineError(f"seed keyframe {k} is {'outside 0..' + str(n - 1) if not 0 <= k < n else 'flagged'}")
+        chosen.append(k)
+        for p in parts:
+            rows, cols = near[p]
+            lo, hi = np.searchsorted(rows, [k, k + 1])
+            W[p][cols[lo:hi]] = True
+    cost = {p: _gap_cost(W[p]) for p in parts}
     while True:
         covered = {p: int((W[p] | _interpolatable(W[p], T)).sum()) for p in parts}
         report(progress, min(min(covered.values()), need), need, "keyframes")

@@ -42,6 +42,9 @@ from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, Ba
 from .summary import headline_metrics, jsonable, write_keyframe_sheet, write_report
 from . import providers
 
+CHECK_VIEWS = 12
+"""Frames shown from the side and from above (verify/check_*.png, in the report)."""
+
 
 @dataclass
 class RunState:
@@ -98,7 +101,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     """
     t_run = time.monotonic()
     state = prepare(settings, log)
-    if not set_up(state):
+    if not set_up(state, progress):
         return state.outcome
     analyse_phase(state, progress)
     ann_local = annotations_phase(state)
@@ -109,6 +112,11 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     result_path = settings.out / "result.npz"
     state.timed("save", results.save, result_path, **arrays)
     outcome.paths["result"] = result_path
+    if settings.render:   # side and top views of the 3D: what one camera cannot show
+        from ..engine.check_views import write_check_views
+        checks = state.timed("verify", write_check_views, state.source, arrays["joints_2d"], arrays["joints_3d"],
+                             settings.out / "verify", max(1, len(state.source) // CHECK_VIEWS), first_frame=state.start)
+        outcome.paths["check_sheet"] = checks["sheet"]
     if blender_steps is not None:     # armature, BVH, verification renders
         outcome.paths.update(blender_steps(result_path, settings, state.source, state.truth, state.ref_camera,
                                            outcome) or {})
@@ -145,7 +153,7 @@ def prepare(settings: Settings, log: Callable[[str], None] = print) -> RunState:
     return state
 
 
-def set_up(state: RunState) -> bool:
+def set_up(state: RunState, progress=None) -> bool:
     """The set-up marks (video numbering in the file, local rows inside); False: template written (code 3)."""
     settings, source, start, ann_file = state.settings, state.source, state.start, state.ann_file
     setup_frame = state.setup_frame = start if settings.setup_frame is None else int(settings.setup_frame)
@@ -162,30 +170,44 @@ def set_up(state: RunState) -> bool:
             raise BatchError(EXIT_BAD_INPUT, f"{settings.annotations}: set-up frame {ann_file.setup['frame']} "
                                              f"is outside the video range {start}..{start + len(source) - 1}")
     else:
+        from .setup_proposal import propose
+        setup_frame, proposed = propose(source, settings, setup_frame, progress)
         save_template(template(source, ann_file, setup_frame, None), settings.annotations, setup_frame)
         write_run_file(settings, "annotate-setup")
         state.outcome.code = EXIT_ANNOTATE
         state.outcome.message = (f"Set-up needed: mark the head and both feet on frame {setup_frame} in "
-                                 f"{settings.annotations} (template written), then run the same command again.")
+                                 f"{settings.annotations} (template written){proposed}, then run the same "
+                                 f"command again.")
         return False
     return True
 
 
 def analyse_video(video, setup: dict, *, cache_dir, alpha: float = 0.95, T=None, beta=None, shared: bool = False,
-                  fps=None, progress=None):
-    """:func:`engine.analyse.analyse` as both the panel and the batch call it (phase one)."""
+                  fps=None, progress=None, annotated=None, keyframes: str = "select"):
+    """:func:`engine.analyse.analyse` as both the panel and the batch call it (phase one).
+
+    ``annotated``: frames the person already annotated, always keyframes; ``keyframes``:
+    ``"select"`` (those plus what the selection needs) or ``"annotated"`` (only those).
+    """
     from ..engine.analyse import analyse
     return analyse(video, setup, cache_dir=cache_dir, alpha=alpha, T=T, beta=beta, shared=shared,
-                   fps=fps, progress=progress)
+                   fps=fps, progress=progress, annotated=annotated, keyframes=keyframes)
 
 
 def analyse_phase(state: RunState, progress=None) -> None:
     """Analysis and keyframes; the contact sheet of the keyframes to annotate."""
     settings, source, outcome = state.settings, state.source, state.outcome
+    kept = None   # frames the person annotated: keyframes whatever the selection says
+    if state.ann_file is not None and state.truth is None:
+        marked_ann = shift_frames(state.ann_file, -state.start)
+        kept = [int(f) for f in np.asarray(marked_ann.frames)[annotated_mask(marked_ann)]] or None
+    if settings.keyframes == "annotated" and not kept:
+        raise BatchError(EXIT_BAD_INPUT, f"--keyframes annotated: {settings.annotations} has no annotated keyframe")
     try:
         analysis = state.timed("analyse", analyse_video, source, state.setup, cache_dir=settings.out / "cache",
                                alpha=settings.alpha, T=settings.T, beta=settings.beta,
-                               shared=settings.shared_keyframes, progress=progress)
+                               shared=settings.shared_keyframes, progress=progress,
+                               annotated=kept, keyframes=settings.keyframes)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"analysis: {exc}") from None
     for warning in getattr(analysis, "warnings", None) or []:

@@ -57,6 +57,7 @@ class Settings:
     verify_every: Optional[int] = None
     render: bool = True
     fps: Optional[float] = None
+    keyframes: str = "select"   # engine.keyframe_choice.USES: annotated frames kept (+ selection) or only them
     joints_2d: str = "transfer"
 
     def __post_init__(self):

@@ -90,12 +90,19 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
         headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
     verify = outcome.paths.get("verify_sheet")
+    check = outcome.paths.get("check_sheet")
+    extra = [("The 3D from the side and from above",
+              "Input frame with its 2D joints | the reconstruction seen from the person's side | seen from "
+              "above, one scale for the clip: depth errors (a knee toward the camera, a limb flipped front to "
+              "back) that the input view cannot show.", [(Path(check), "check views")])] \
+        if check and Path(check).exists() else []
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
                                headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
                                per_frame_error=per_frame or None,
                                annotated_frames=np.asarray(arrays.get("annotated_frames", [])),
                                confidence=arrays.get("confidence"),
-                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes)
+                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes,
+                               extra=extra)
 
 
 # ------------------------------------------------------------------------------ reference camera

@@ -36,7 +36,8 @@ def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     here = Path(__file__).resolve().parents[1]   # engine/
     h = hashlib.sha1(str(VERSION).encode())
-    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "analyse", "geometry"):
+    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "keyframeset", "selection_checks",
+                 "keyframe_choice", "setup_check", "person", "person_gate", "analyse", "geometry"):
         files = sorted((here / name).glob("*.py")) if (here / name).is_dir() else [here / f"{name}.py"]
         for f in files:
             if f.exists():

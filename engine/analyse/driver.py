@@ -10,7 +10,7 @@ from ..distance import PARTS, combine, directed_sums, smooth
 from ..cachekey import content_key
 from ..edgels import EdgelSet, extract_edgels
 from ..fileio import remove_stale_temps
-from ..keyframes import choose_beta, pool_keyframes, scaled_T, select_keyframes, select_shared_keyframes
+from ..keyframes import choose_beta, scaled_T
 from ..progress import report, scaled
 from ..regions import learn_regions
 from .cache import (
@@ -23,7 +23,8 @@ from .result import Analysis, FLAG_NAMES, _localisation_arrays
 # the stage
 
 def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, beta=None, progress=None,
-            localisation=None, pictures: bool = True, fps=None, shared: bool = False) -> Analysis:
+            localisation=None, pictures: bool = True, fps=None, shared: bool = False, annotated=None,
+            keyframes: str = "select") -> Analysis:
     """Localise, extract features, compute the distance matrices and select keyframes.
 
     Parameters
@@ -55,6 +56,11 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         draws on all of them (:func:`engine.keyframes.pool_keyframes`).  True: one selection
         for both parts together (:func:`engine.keyframes.select_shared_keyframes`): fewer
         frames to annotate, fewer key poses (BENCHMARKS.md, "Every keyframe for both body parts").
+    annotated : array_like of int, optional
+        Frames the person already annotated: always keyframes (:mod:`engine.keyframe_choice`).
+    keyframes : {"select", "annotated"}
+        ``"select"``: the annotated frames plus what the selection still needs;
+        ``"annotated"``: exactly the annotated frames.
 
     Returns
     -------
@@ -81,7 +87,8 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     fkey = _hash("features", _code_version(), content_key(source), _setup_json(setup),
                  *(given[k] for k in sorted(given)) if given else ["localise"])
     akey = _hash("selection", fkey, float(alpha), T, beta if not isinstance(beta, dict) else sorted(beta.items()),
-                 bool(pictures), bool(shared))
+                 bool(pictures), bool(shared),
+                 *([sorted(int(f) for f in annotated), keyframes] if annotated is not None or keyframes != "select" else []))
 
     vkey = _hash("video", _video_name(source))
     hit = load_analysis(cache, akey)
@@ -101,26 +108,8 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
                         "every pose needs its own keyframe")
 
     prog = scaled(progress, 0.9, 1.0)
-    valid = flags == 0
-    matrices, betas = {}, {}
-    for part in PARTS:
-        C = np.asarray(mats[part]["C"])
-        b = beta.get(part) if isinstance(beta, dict) else beta
-        betas[part] = choose_beta(C, fps=fps) if b is None else float(b)
-        matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
-    report(prog, 1, 3, "keyframes")
-    D = {part: matrices[part]["D"] for part in PARTS}
-    C = {part: mats[part]["C"] for part in PARTS}
-    if shared:
-        keysets = select_shared_keyframes(D, alpha=alpha, T=T, beta=betas, valid=valid, assign_by=C)
-    else:
-        keysets = pool_keyframes({part: select_keyframes(D[part], alpha=alpha, T=T, beta=betas[part], valid=valid)
-                                  for part in PARTS}, D, assign_by=C, valid=valid)
-    for part in PARTS:
-        covered = int(keysets[part].covered.sum())
-        if covered < np.ceil(alpha * N - 1e-9):
-            warnings.append(f"{part} body: only {covered} of {N} frames can be represented or interpolated "
-                            f"({covered / N:.1%} < alpha = {alpha:.0%}) because of flagged frames")
+    keysets, matrices, betas = _select(mats, flags, N, fps, alpha, T, beta, shared, annotated, keyframes, warnings,
+                                       prog)
     report(prog, 2, 3, "keyframes")
     result = Analysis(n_frames=N, fps=fps, size=tuple(source.size), localisation=loc, upper=keysets["upper"],
                       lower=keysets["lower"], matrices=matrices, beta=betas, flags=flags, warnings=warnings,
@@ -131,6 +120,32 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
     save_analysis(result, cache, video=vkey)
     prune_cache(cache, vkey, fkey, akey)
     return result
+
+
+def _select(mats, flags, N, fps, alpha, T, beta, shared, annotated, use, warnings, prog):
+    """beta, D and the keyframes of both parts (annotated frames kept); warnings appended."""
+    from ..keyframe_choice import choose_keyframes
+    from ..selection_checks import collapse_warnings
+    valid = flags == 0
+    matrices, betas = {}, {}
+    for part in PARTS:
+        C = np.asarray(mats[part]["C"])
+        b = beta.get(part) if isinstance(beta, dict) else beta
+        betas[part] = choose_beta(C, fps=fps, valid=valid) if b is None else float(b)
+        matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
+    report(prog, 1, 3, "keyframes")
+    D = {part: matrices[part]["D"] for part in PARTS}
+    C = {part: mats[part]["C"] for part in PARTS}
+    keysets, kept_warnings = choose_keyframes(D, C, alpha, T, betas, valid, shared=shared, annotated=annotated,
+                                              use=use)
+    warnings += kept_warnings
+    for part in PARTS:
+        covered = int(keysets[part].covered.sum())
+        if covered < np.ceil(alpha * N - 1e-9) and use == "select":
+            warnings.append(f"{part} body: only {covered} of {N} frames can be represented or interpolated "
+                            f"({covered / N:.1%} < alpha = {alpha:.0%}) because of flagged frames")
+    warnings += collapse_warnings(keysets, C, valid, fps, beta_given=beta is not None)
+    return keysets, matrices, betas
 
 
 def _compute_features(source, setup, cache: Path, fkey: str, localisation, progress, warnings, vkey: str = ""):
@@ -146,6 +161,8 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
     _remove(_features_paths(cache, fkey)[1])
     if localisation is None:
         from ..localise import localise
+        from ..setup_check import check_setup
+        warnings.extend(check_setup(source, setup, progress=scaled(progress, 0.0, 0.02)))
         cache.mkdir(parents=True, exist_ok=True)
         localisation = localise(source, setup, progress=scaled(progress, 0.0, 0.45), cache=cache / "localisation.npz")
     loc = localisation

@@ -14,7 +14,6 @@ from ..annotations import SETUP_MARKS
 from ..fileio import atomic_savez
 from ..progress import report
 from .candidates import detect_candidates
-from .colour import learn_head_feet
 from .common import (
     FEET_BELOW_HEAD, FOLLOW_SCORE, FOOT_RADIUS, FrameCandidates, HEAD_TO_FEET, HeadFeetModel, LOST_GRACE,
     Localisation, SIGMA_FOOT, SIGMA_HEAD, TAU, VERSION)
@@ -153,7 +152,9 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
         hit = load_localisation(cache, key)
         if hit is not None:
             return hit
-    model = learn_head_feet(source.read(frame), setup)
+    from ..setup_check import learn_subject, person_gate  # local surround when the frame-wide colours fail
+    model, notes, _ = learn_subject(source.read(frame), setup)
+    gate = person_gate(model, notes, source.size)   # cluttered footage: candidates inside the person's box
     follow = _Follower(model, source.fps, source.size)
     cands = []
     label = "localising head and feet"
@@ -164,6 +165,8 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
             follow.misses += 1
         else:
             hw, fw = follow.windows()
+            if gate is not None:
+                hw, fw = gate.windows(i, image, hw, fw)
             c = detect_candidates(image, model, follow.scale, head_window=hw, feet_window=fw)
             follow.update(c)
         cands.append(c)

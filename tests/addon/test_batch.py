@@ -147,7 +147,8 @@ def test_output_folder_of_another_run_exits_4_and_overwrite_keeps_annotations(tm
 
 def test_overwrite_checks_inputs_before_deleting(tmp_path, capsys, frames_dir):
     out = tmp_path / "out"
-    assert _run(capsys, "--video", frames_dir, "--out", out, "--frames", "0:3")[0] == 3
+    r = _run(capsys, "--video", frames_dir, "--out", out, "--frames", "0:3")
+    assert r[0] == 3, r[2]
     (out / "result.npz").write_bytes(b"a previous result")
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(_doc(version=7)))
@@ -234,6 +235,10 @@ def test_batch_end_to_end_writes_every_output(e2e):
     tiles = sorted((out / "verify").glob("frame_*.png"))
     sheet = cv2.imread(str(out / "verify" / "contact_sheet.png"))
     assert len(tiles) >= 10 and sheet is not None and sheet.shape[1] > 600
+    # Side and top views of the 3D beside the input frame, with no second camera needed.
+    checks = sorted((out / "verify").glob("check_*.png"))
+    assert len(checks) >= 10 and cv2.imread(str(out / "verify" / "check_sheet.png")) is not None
+    assert "The 3D from the side and from above" in (out / "report.html").read_text()
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames"] == n and metrics["annotated_frames"] == len(annotated)
     # Progress went to stderr with a rate and time left; the summary to stdout.
@@ -318,10 +323,16 @@ def test_missing_keyframes_stop_before_reconstructing_and_are_named(e2e, tmp_pat
     before = (out / "result.npz").stat().st_mtime_ns
     r = _batch("--video", scene / "main", "--out", out, "--annotations", ann)  # same run: folder reused
     assert r.returncode == runner.EXIT_KEYFRAMES_MISSING == 5, r.stderr[-2000:]
-    assert f"frames {dropped}" in r.stderr and "Nothing was reconstructed" in r.stderr
+    assert "Nothing was reconstructed" in r.stderr
     assert (out / "result.npz").stat().st_mtime_ns == before
+    # The annotated frames stay keyframes; what the dropped one covered is asked for again
+    # (that frame, or whichever the selection now needs there), never an annotated frame.
+    asked = {int(f) for f in r.stderr.split("this run chose: frames ")[1].split(".")[0].split(", ")}
+    annotated = {k["frame"] for k in doc["keyframes"]}
+    assert asked and not asked & annotated
+    assert min(abs(f - dropped) for f in asked) <= 10, (asked, dropped)
     todo = annotations_io.load(out / "annotations.todo.json")
-    assert dropped in set(int(f) for f in todo.frames)
+    assert asked | annotated == set(int(f) for f in todo.frames)
     assert json.loads(ann.read_text()) == doc  # the person's file is not touched
 
 
@@ -360,6 +371,36 @@ def test_shared_keyframes_ask_for_no_more_frames(e2e, tmp_path):
     template = json.loads(ann.read_text())["keyframes"]
     assert 0 < len(template) <= len(per_part)
     assert all(sorted(k["parts"]) == ["lower", "upper"] for k in template)
+
+
+def test_a_new_selection_keeps_the_annotated_keyframes(e2e, tmp_path):
+    """Another alpha asks only for the frames the annotated ones leave; ``--keyframes annotated``
+    reconstructs from exactly the annotated frames."""
+    from keypose.engine import results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((out / "annotations.json").read_text())
+    annotated = sorted(k["frame"] for k in doc["keyframes"])
+    ann = tmp_path / "ann.json"
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", tmp_path / "a", "--annotations", ann, "--alpha", "0.995",
+               "--no-render")
+    assert r.returncode == runner.EXIT_KEYFRAMES_MISSING, r.stderr[-2000:]
+    todo = annotations_io.load(tmp_path / "a" / "annotations.todo.json")
+    new = set(int(f) for f in todo.frames) - set(annotated)
+    assert new and set(annotated) <= set(int(f) for f in todo.frames)
+    # Only the new frames are asked for: the message names none of the annotated ones.
+    asked = r.stderr.split("this run chose: frames ")[1].split(".")[0]
+    assert {int(f) for f in asked.replace(" ...", "").split(", ")} <= new
+    # Exactly the annotated frames, a subset of them here.
+    doc["keyframes"] = doc["keyframes"][::2]
+    ann.write_text(json.dumps(doc))
+    r = _batch("--video", scene / "main", "--out", tmp_path / "b", "--annotations", ann, "--keyframes", "annotated",
+               "--no-render")
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = results.load(tmp_path / "b" / "result.npz")
+    for part in ("upper", "lower"):
+        assert sorted(int(f) for f in result[f"keyframes_{part}"]) == sorted(k["frame"] for k in doc["keyframes"])
 
 
 def test_a_frame_range_keeps_video_numbering_and_a_blend_camera_works(e2e, tmp_path):

@@ -96,6 +96,16 @@ def test_find_keyframes_fills_the_list_and_keeps_markers(clip, truth, cache_dir)
     # the head marker of frame 3 is still there after a second analysis
     assert bpy.ops.keypose.find_keyframes() == {'FINISHED'}
     assert np.allclose(tracks.joints_at(clip, 3)[0], (100.0, 50.0), atol=1e-3)
+    # ... and, being annotated and in the list, it is now a keyframe of the analysis itself
+    item = next(it for it in s.keyframes if it.frame == 3)
+    assert not item.kept and item.upper and item.lower
+    # Any frame can be made a keyframe by hand: it joins the list, to be annotated.
+    free = next(f for f in range(len(truth["frames"])) if f not in frames)
+    bpy.context.scene.frame_current = tracks.engine_to_scene_frame(clip, free)
+    assert bpy.ops.keypose.use_frame_as_keyframe() == {'FINISHED'}
+    assert free in [it.frame for it in s.keyframes] and s.keyframes[s.keyframe_index].frame == free
+    with pytest.raises(RuntimeError, match="already a keyframe"):
+        bpy.ops.keypose.use_frame_as_keyframe()
     # Shared keyframes: one selection for both parts, never more frames, each chosen by both.
     chosen = {it.frame for it in s.keyframes if not it.kept}
     s.shared_keyframes = True
