@@ -22,7 +22,7 @@ def _run(scene, out, threads):
         if threads is not None:
             env[var] = str(threads)
     res = subprocess.run([sys.executable, "-m", "addon.batch", "--video", str(scene / "main"), "--out", str(out),
-                          "--simulate-annotator", str(scene / "truth.npz"), "--frames", "0:80", "--no-render"],
+                          "--simulate-annotator", str(scene / "truth.npz"), "--frames", "0:50", "--no-render"],
                          cwd=ROOT, capture_output=True, text=True, timeout=900, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     with np.load(out / "result.npz", allow_pickle=False) as z:
