@@ -228,9 +228,9 @@ def write_annotations(clip, settings, ann: Annotations) -> None:
     Existing markers on frames ``ann`` does not mention are left alone; keyframe entries
     are added for annotated frames missing from the list, never removed.
     """
-    if ann.image_size is not None and tuple(ann.image_size) != clip_size(clip):
-        raise EngineError(f"annotations are for a {ann.image_size[0]}x{ann.image_size[1]} video, "
-                          f"the clip is {clip_size(clip)[0]}x{clip_size(clip)[1]}")
+    from ..engine.annotations import check_against_video
+    # Image size, keyframes and set-up frame inside the clip (engine frame i = clip frame i + 1).
+    check_against_video(ann, int(clip.frame_duration), clip_size(clip), "annotations")
     for k, frame in enumerate(ann.frames):
         for j, name in enumerate(JOINT_NAMES):
             if np.isfinite(ann.joints[k, j]).all():
