@@ -3,7 +3,6 @@
 Same rules as test_fuzz_annotations.py (tests/engine/fuzz.py): every case is accepted valid
 or a clean EngineError; a mutation known to make the file invalid must be refused.
 """
-import json
 import zipfile
 
 import numpy as np
