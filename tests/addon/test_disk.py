@@ -145,3 +145,38 @@ def test_a_backup_is_complete_or_absent(tmp_path):
     again = fileio.backup(path)                 # same second: its own name
     assert again != dest and again.read_bytes() == path.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["ann.json", dest.name, again.name])
+
+
+def test_an_interrupted_backup_leaves_no_bak_and_a_killed_writer_no_litter(tmp_path, monkeypatch):
+    path = tmp_path / "ann.json"
+    path.write_bytes(b"y" * 100_000)
+
+    def half_then_stop(src, fh):
+        fh.write(src.read_bytes()[:1000])
+        raise KeyboardInterrupt  # Ctrl+C in the middle of the copy
+
+    monkeypatch.setattr(fileio, "_copy_into", half_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        fileio.backup(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ann.json"]
+    # SIGKILL runs no clean-up: the writer's temporary stays, locked while it lives, and goes
+    # with the next run once the writer is dead.
+    code = ("import sys, time; sys.path.insert(0, %r)\n"
+            "from addon import package; package.load()\n"
+            "from keypose.engine import fileio\n"
+            "def slow(fh):\n"
+            "    fh.write(b'partial'); fh.flush(); print('writing', flush=True); time.sleep(60)\n"
+            "fileio._atomic(fileio.Path(%r), slow)\n") % (str(ROOT), str(tmp_path / "result.npz"))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "writing"
+        temps = [p for p in tmp_path.iterdir() if p.name.startswith(".result.npz.") and p.name.endswith(".tmp")]
+        assert len(temps) == 1
+        assert fileio.remove_stale_temps(tmp_path) == [] and temps[0].exists()    # alive: kept
+        proc.kill()
+        proc.wait(timeout=30)
+        assert fileio.remove_stale_temps(tmp_path) == temps and not temps[0].exists()
+    finally:
+        proc.kill()
+        proc.stdout.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ann.json"]
