@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="addon.batch",
         description="Reconstruct 3D human motion from one monocular video (Loy et al., ECCV 2004).",
-        epilog="Exit codes: 0 done; 1 internal error; 2 bad input; 3 annotations needed (template written); "
+        epilog="Exit codes: 0 done; 1 internal error; 2 bad input (or a full, read-only or forbidden disk); "
+               "3 annotations needed (template written); "
                "4 output folder holds another run (--overwrite); 5 annotations miss keyframes of this run; "
                "130 cancelled.")
     p.add_argument("--video", required=True, help="video file or folder of numbered PNG frames")
