@@ -12,8 +12,9 @@ _unregister = None
 
 
 def _classes():
-    from . import operators, panels, properties
-    return properties.CLASSES + operators.CLASSES + panels.CLASSES, properties.RNA_PROPS
+    from . import operators, panels, properties, retarget_ui
+    return (properties.CLASSES + operators.CLASSES + panels.CLASSES + retarget_ui.CLASSES,
+            properties.RNA_PROPS + retarget_ui.RNA_PROPS)
 
 
 def register():

@@ -77,6 +77,8 @@ class Runner:
         return out
 
     def _fail(self, exc) -> str:
+        if self._apply_iter is not None:    # a generator's clean-up (putting things back) runs now
+            self._apply_iter.close()
         if isinstance(exc, Cancelled):
             self.message = f"{self.job.label}: cancelled"
             return 'CANCELLED'

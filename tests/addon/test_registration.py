@@ -8,13 +8,11 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import keypose  # noqa: E402
-from keypose.addon import operators, panels, properties  # noqa: E402
+from keypose.addon import operators, panels, properties, retarget_ui  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-OURS = [c.__name__ for c in properties.CLASSES + operators.CLASSES + panels.CLASSES]
-
-
-CLASSES = properties.CLASSES + operators.CLASSES + panels.CLASSES
+CLASSES = properties.CLASSES + operators.CLASSES + panels.CLASSES + retarget_ui.CLASSES
+OURS = [c.__name__ for c in CLASSES]
 
 
 def _registered():
@@ -34,12 +32,13 @@ def test_register_unregister_register_leaves_nothing_behind():
         assert _registered() == []
         assert not hasattr(bpy.types.Scene, "keypose")
         assert not hasattr(bpy.types.WindowManager, "keypose_job")
+        assert not hasattr(bpy.types.Scene, "keypose_retarget")
         with pytest.raises((AttributeError, RuntimeError, KeyError)):
             bpy.ops.keypose.reset_lengths()
 
 
 def test_operators_follow_the_naming_and_have_descriptions():
-    for cls in operators.CLASSES:
+    for cls in operators.CLASSES + tuple(c for c in retarget_ui.CLASSES if "_OT_" in c.__name__):
         assert cls.__name__.startswith("KEYPOSE_OT_")
         assert cls.bl_idname == "keypose." + cls.__name__[len("KEYPOSE_OT_"):]
         assert (cls.__doc__ or "").strip(), cls.__name__

@@ -157,3 +157,35 @@ def test_map_naming_a_missing_bone_leaves_the_rig_alone(kp):
         art.retarget(bpy.context, rig, {"joints_3d": np.zeros((3, 15, 3))}, bad)
     assert rig.animation_data is None
     assert before == [tuple(pb.matrix_basis.col[3]) + tuple(pb.rotation_quaternion) for pb in rig.pose.bones]
+
+
+def test_operator_bakes_with_the_detected_map_and_saves_it_as_a_preset(kp, tmp_path):
+    from keypose.engine import results
+    rig = rigs.mixamo_rig()
+    bmap = art.bone_map_for(rig)
+    truth = rig_motion(rig, bmap, n=8)
+    result = as_result(truth, rig)
+    n = len(truth)
+    result.update(joints_2d=np.zeros((n, 15, 2)), annotated_frames=np.array([0]))
+    results.save(tmp_path / "result.npz", **result)
+    scene = bpy.context.scene
+    scene.keypose.result_path = str(tmp_path / "result.npz")
+    state = scene.keypose_retarget
+    assert not bpy.ops.keypose.retarget.poll()            # no rig picked yet
+    state.rig = rig
+    assert bpy.ops.keypose.bone_map_detect() == {'FINISHED'}
+    assert [it.joint for it in state.items] == list(JOINT_NAMES) and state.preset_name == "Mixamo"
+    assert state.items[JOINT_INDEX["r_elbow"]].bone == "mixamorig:RightForeArm"
+    assert bpy.ops.keypose.retarget() == {'FINISHED'}
+    assert rig.animation_data.action.name == f"{rig.name} {art.ACTION_SUFFIX}"
+    # Edited, saved and reloaded: the same map.
+    state.items[JOINT_INDEX["head"]].anchor = 'TAIL'
+    assert bpy.ops.keypose.bone_map_save(name="My Mixamo", directory=str(tmp_path)) == {'FINISHED'}
+    loaded = rt.load_map(tmp_path / "My Mixamo.json")
+    assert loaded.joints["head"] == ("mixamorig:Head", "TAIL") and loaded.drivers["r_elbow"] == "mixamorig:RightArm"
+    # A map naming a bone the rig lacks: a clear report, the rig's keys as they were.
+    keys = len(list(art.anim_compat.fcurves_for(rig.animation_data.action, rig)))
+    state.items[JOINT_INDEX["l_knee"]].bone = "Knee.L"
+    with pytest.raises(RuntimeError, match="l_knee.*'Knee.L'"):
+        bpy.ops.keypose.retarget()
+    assert len(list(art.anim_compat.fcurves_for(rig.animation_data.action, rig))) == keys
