@@ -14,7 +14,7 @@ from mathutils import Matrix, Vector
 from ..engine import EngineError
 from ..engine.results import STATUS_NAMES
 from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, LINKS, L
-from . import anim_compat, posemath
+from . import anim_compat, posemath, slerp_keys
 
 ARMATURE_NAME = "Keypose Skeleton"
 BODY_NAME = "Keypose Body"
@@ -191,11 +191,13 @@ def result_link_quats(result: dict) -> np.ndarray:
     return link_quaternions(result["joints_3d"])
 
 
-def _key_pose(curves, frames, local_q, root_loc, stretch=None, interpolation="LINEAR") -> None:
+def _key_pose(curves, frames, local_q, root_loc, stretch=None, interpolation="LINEAR", rotations=None) -> None:
+    """Key every bone; ``rotations`` (per bone ``(frames, (n, 4) quats)``) overrides the shared frames."""
     for k, bone in enumerate(LINK_NAMES):
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].rotation_quaternion'
+        at, q = rotations[k] if rotations is not None else (frames, local_q[:, k])
         for i in range(4):
-            anim_compat.key_curve(curves, path, i, bone, frames, local_q[:, k, i], interpolation)
+            anim_compat.key_curve(curves, path, i, bone, at, q[:, i], interpolation)
         if stretch is not None and k in stretch:
             path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].scale'
             anim_compat.key_curve(curves, path, 1, bone, frames, stretch[k], interpolation)
@@ -231,9 +233,11 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
         Scene frame of result row 0.
     mode : {'DENSE', 'SPARSE'}
         ``DENSE``: one action with a key on every frame (the engine's slerped rotations).
-        ``SPARSE``: an NLA track of keys on the control points only (editable key poses)
-        under a ``COMBINE`` track holding the per-frame refinement, so the two together
-        give the same pose as the dense keys.
+        ``SPARSE``: an NLA track of keys on the control points (editable key poses, plus
+        the fewest rotation keys between them that make Blender's interpolation slerp
+        within 0.1 degrees, :mod:`.slerp_keys`) under a ``COMBINE`` track holding the
+        per-frame refinement, so the two together give the same pose as the dense keys.
+        Confidence curves go in the key-pose action.  The other mode's actions are removed.
 
     Returns
     -------
@@ -248,26 +252,32 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
     root_loc = _root_locations(x3)
     stretch = _stretch(armature, x3)
     frames = frame_start + np.arange(n, dtype=np.float64)
+    if mode not in ("DENSE", "SPARSE"):
+        raise EngineError(f"unknown keying mode {mode!r}; use 'DENSE' or 'SPARSE'")
     ad = armature.animation_data or armature.animation_data_create()
     for track in list(ad.nla_tracks):
         if track.name.startswith("Keypose"):
             ad.nla_tracks.remove(track)
+    # The other mode's actions would be left with no user: remove them.
+    for name in (SPARSE_ACTION, REFINE_ACTION) if mode == "DENSE" else (DENSE_ACTION,):
+        if bpy.data.actions.get(name) is not None:
+            bpy.data.actions.remove(bpy.data.actions[name])
     keys = 0
     if mode == "DENSE":
         action = anim_compat.new_action(DENSE_ACTION)
         anim_compat.assign(armature, action)
         _key_pose(anim_compat.fcurves_for(action, armature), frames, local_q, root_loc, stretch)
         keys = n * (4 * L + 3 + len(stretch))
-    elif mode == "SPARSE":
+    else:
         control = _control_rows(result, n)
         base_q = posemath.hemisphere_continuous(local_q[control])
-        sparse = anim_compat.new_action(SPARSE_ACTION)
+        # Extra keys so the key poses alone interpolate as slerp (Blender's channels nlerp).
+        rotations = [slerp_keys.slerp_keys(frames[control], base_q[:, k]) for k in range(L)]
+        action = sparse = anim_compat.new_action(SPARSE_ACTION)
         _key_pose(anim_compat.fcurves_for(sparse, armature), frames[control], base_q, root_loc[control],
-                  {k: v[control] for k, v in stretch.items()})
+                  {k: v[control] for k, v in stretch.items()}, rotations=rotations)
         # What Blender evaluates from LINEAR per-component keys: lerp, then normalise.
-        lerp_q = np.stack([[np.interp(frames, frames[control], base_q[:, k, i]) for i in range(4)]
-                           for k in range(L)]).transpose(2, 0, 1)
-        lerp_q /= np.linalg.norm(lerp_q, axis=2, keepdims=True)
+        lerp_q = np.stack([slerp_keys.channel_interp(t, q, frames) for t, q in rotations], axis=1)
         lerp_loc = np.stack([np.interp(frames, frames[control], root_loc[control, i]) for i in range(3)], 1)
         delta = _quat_mul(_quat_conj(lerp_q), local_q)
         refine = anim_compat.new_action(REFINE_ACTION)
@@ -284,10 +294,8 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
             anim_compat.strip_action(strip, act, armature)
             strip.blend_type = blend
             strip.extrapolation = 'HOLD' if blend == 'REPLACE' else 'NOTHING'
-        keys = (len(control) + n) * (4 * L + 3 + len(stretch))
-    else:
-        raise EngineError(f"unknown keying mode {mode!r}; use 'DENSE' or 'SPARSE'")
-    low = mark_confidence(armature, result, frames)
+        keys = sum(4 * len(t) for t, _ in rotations) + (len(control) + n) * (3 + len(stretch)) + n * 4 * L
+    low = mark_confidence(armature, result, frames, action)
     scene = context.scene
     scene.frame_start, scene.frame_end = int(frames[0]), int(frames[-1])
     report({'INFO'}, f"keyed {armature.name}: {n} frames, {keys} keys ({mode.lower()})")
@@ -330,11 +338,11 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
-def mark_confidence(armature, result: dict, frames: np.ndarray) -> list:
+def mark_confidence(armature, result: dict, frames: np.ndarray, action=None) -> list:
     """Show transfer confidence on the bones; return the joints that are often low.
 
-    Each bone gets a keyed custom property ``keypose_confidence`` (its end joint's
-    confidence per frame, visible in the sidebar and the Graph Editor), and bones whose
+    Each bone gets a keyed custom property ``keypose_confidence`` in ``action`` (default
+    the active one; the key-pose track's in key-poses mode) (its end joint's confidence per frame, visible in the sidebar and the Graph Editor), and bones whose
     end joint is below :data:`LOW_CONFIDENCE` on more than a tenth of the frames are
     coloured red (green otherwise).
     """
@@ -343,7 +351,8 @@ def mark_confidence(armature, result: dict, frames: np.ndarray) -> list:
     conf = np.asarray(result["confidence"], float)
     low = []
     ad = armature.animation_data
-    action = ad.action if ad is not None and ad.action is not None else None
+    if action is None and ad is not None:
+        action = ad.action
     curves = anim_compat.fcurves_for(action, armature) if action is not None else None
     for k, (_, c) in enumerate(LINKS):
         bone = LINK_NAMES[k]

@@ -1,7 +1,7 @@
 """The armature reproduces a result: joint positions, unit shortest-path quaternion keys."""
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 bpy = pytest.importorskip("bpy")
 
@@ -101,11 +101,35 @@ def test_sparse_keys_on_control_points_plus_refinement_layer(kp):
     tracks = {t.name: t for t in obj.animation_data.nla_tracks}
     assert set(tracks) == {armature.SPARSE_ACTION, armature.REFINE_ACTION}
     base = tracks[armature.SPARSE_ACTION].strips[0].action
-    frames, _ = _quat_curves(obj, base)[skeleton.LINK_NAMES[3]]
-    expected = np.unique(np.r_[0, result["annotated_frames"], 79]) + 1
-    assert np.array_equal(frames, expected)
+    control = np.unique(np.r_[0, result["annotated_frames"], 79])
+    curves = _quat_curves(obj, base)
+    for bone in skeleton.LINK_NAMES:              # key poses kept, extra keys only between them
+        assert set(control + 1) <= set(curves[bone][0])
     assert tracks[armature.REFINE_ACTION].strips[0].blend_type == 'COMBINE'
     check_positions(obj, result, armature.fixed_transform(), step=3)
+    # The key-pose track alone is slerp between the key poses (scipy), within 0.1 degrees.
+    local_q = posemath.local_bone_quats(armature.result_link_quats(result))
+    tracks[armature.REFINE_ACTION].mute = True
+    worst = 0.0
+    for frame in range(1, 81):
+        bpy.context.scene.frame_set(frame)
+        for k, bone in enumerate(skeleton.LINK_NAMES):
+            slerp = Slerp(control + 1.0, Rotation.from_quat(local_q[control, k], scalar_first=True))
+            got = Rotation.from_quat(np.array(obj.pose.bones[bone].rotation_quaternion).reshape(1, 4),
+                                     scalar_first=True)
+            worst = max(worst, np.degrees((slerp([frame]).inv() * got).magnitude()[0]))
+    assert worst < 0.1 + 1e-3, worst      # + float32 keys
+    # Confidence curves in this mode too.
+    paths = {fc.data_path for fc in anim_compat.fcurves_for(base, obj)}
+    assert f'pose.bones["l_elbow-l_wrist"]["{armature.CONFIDENCE_PROP}"]' in paths
+
+
+def test_other_mode_leaves_no_orphan_actions(kp):
+    result = constructed_result(n=30, seed=2)
+    for mode in ("SPARSE", "DENSE", "SPARSE", "DENSE"):
+        operators.key_result(bpy.context, result, mode=mode)
+        assert all(a.users > 0 for a in bpy.data.actions), [(a.name, a.users) for a in bpy.data.actions]
+    assert {a.name for a in bpy.data.actions} == {armature.DENSE_ACTION}
 
 
 def test_low_confidence_is_shown_on_bones(kp):
