@@ -42,11 +42,22 @@ def _stage_lookup(module: str, name: str):
 
 
 def _need_stage(cls, module: str, name: str) -> bool:
-    entry, why = _stage_lookup(module, name)
-    if entry is None:
-        cls.poll_message_set(why)
-        return False
-    return True
+    """Poll check that imports nothing: the engine (OpenCV, scipy) loads in the operator
+    itself, off the UI thread for jobs; a stage that fails to import says so there."""
+    import importlib.util
+    import sys
+    full = f"{__package__.rpartition('.')[0]}.engine.{module}"
+    loaded = sys.modules.get(full)
+    if loaded is not None:
+        ok = getattr(loaded, name, None) is not None
+    else:
+        try:
+            ok = importlib.util.find_spec(full) is not None
+        except (ImportError, ValueError):
+            ok = False
+    if not ok:
+        cls.poll_message_set(f"the engine stage engine/{module}.py {name}() is not available")
+    return ok
 
 
 def settings_of(context):
@@ -183,7 +194,7 @@ class KEYPOSE_OT_add_setup_tracks(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class KEYPOSE_OT_learn_subject(bpy.types.Operator):
+class KEYPOSE_OT_learn_subject(jobs.JobOperator, bpy.types.Operator):
     """Learn the person's head and feet colours from the set-up frame (checks the set-up marks)"""
     bl_idname = "keypose.learn_subject"
     bl_label = "Learn Subject"
@@ -192,23 +203,23 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
     def poll(cls, context):
         return _need_setup(cls, context) and _need_stage(cls, "localise", "learn_head_feet")
 
-    def execute(self, context):
+    def prepare(self, context):
+        # A job: the first call loads OpenCV and decodes the video (seconds on a long file).
         s = settings_of(context)
-        try:
-            setup = _setup_or_error(s.clip, s)
+        setup, video = _setup_or_error(s.clip, s), tracks.video_path(s.clip)
+
+        def compute(progress):
             from ..engine.frames import open_frames
-            src = open_frames(tracks.video_path(s.clip))
-            image = src.read(setup["frame"])
+            image = open_frames(video).read(setup["frame"])
             if image is None:
-                raise EngineError(f"{tracks.video_path(s.clip)}: frame {setup['frame']} cannot be decoded")
-            model = stage("localise", "learn_head_feet")(image, setup)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        radius = getattr(model, "head_radius", None)
-        extra = f" (head radius {radius:.1f} px)" if isinstance(radius, (int, float)) else ""
-        self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}{extra}")
-        return {'FINISHED'}
+                raise EngineError(f"{video}: frame {setup['frame']} cannot be decoded")
+            return stage("localise", "learn_head_feet")(image, setup)
+
+        def apply(context, model):
+            radius = getattr(model, "head_radius", None)
+            extra = f" (head radius {radius:.1f} px)" if isinstance(radius, (int, float)) else ""
+            self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}{extra}")
+        return jobs.Job("Learn subject", compute, apply)
 
 
 # ---------------------------------------------------------------------------- analyse
@@ -332,8 +343,8 @@ class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class KEYPOSE_OT_propose_joints(bpy.types.Operator):
-    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe"""
+class KEYPOSE_OT_propose_joints(jobs.JobOperator, bpy.types.Operator):
+    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe; Esc cancels"""
     bl_idname = "keypose.propose_joints"
     bl_label = "Propose Joints"
     bl_options = {'REGISTER', 'UNDO'}
@@ -344,27 +355,28 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
         return _need_current_keyframe(cls, context) and _need_stage(cls, "transfer", "propose") \
             and _need_stage(cls, "analyse", "analyse")
 
-    def execute(self, context):
+    def prepare(self, context):
+        # A job: with a cold cache the analysis behind a proposal takes seconds.
         s = settings_of(context)
-        frame = current_frame(context)
-        try:
-            ann = tracks.read_annotations(s.clip, s)
-            analysis = run_analyse(analysis_inputs(context))
+        frame, clip, overwrite = current_frame(context), s.clip, self.overwrite
+        ann, inputs = tracks.read_annotations(s.clip, s), analysis_inputs(context)
+
+        def compute(progress):
+            from ..engine import progress as prog
             from ..engine.frames import open_frames
-            src = open_frames(tracks.video_path(s.clip))
-            out = stage("transfer", "propose")(frame, src, analysis, ann)
-            have = tracks.joints_at(s.clip, frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        proposed = np.asarray(out[0] if isinstance(out, tuple) else out, float)  # (joints, confidence)
-        n = 0
-        for j, name in enumerate(JOINT_NAMES):
-            if np.isfinite(proposed[j]).all() and (self.overwrite or np.isnan(have[j]).any()):
-                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, proposed[j])
-                n += 1
-        self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
-        return {'FINISHED'}
+            analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.9))
+            out = stage("transfer", "propose")(frame, open_frames(inputs["video"]), analysis, ann)
+            return np.asarray(out[0] if isinstance(out, tuple) else out, float)   # (joints, confidence)
+
+        def apply(context, proposed):
+            have = tracks.joints_at(clip, frame)
+            n = 0
+            for j, name in enumerate(JOINT_NAMES):
+                if np.isfinite(proposed[j]).all() and (overwrite or np.isnan(have[j]).any()):
+                    tracks.set_marker(clip, tracks.joint_track_name(name), frame, proposed[j])
+                    n += 1
+            self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
+        return jobs.Job("Propose joints", compute, apply)
 
 
 class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
@@ -373,6 +385,7 @@ class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
     bl_label = "Toggle Depth"
     bl_options = {'REGISTER', 'UNDO'}
     link: EnumProperty(name="Link", items=[(n, n, "") for n in LINK_NAMES])
+    unset: BoolProperty(name="Unset", default=False, description="Clear the flag: the depth is not known")
 
     @classmethod
     def poll(cls, context):
@@ -382,7 +395,7 @@ class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
         item = _current_item(context)
         k = LINK_NAMES.index(self.link)
         depth = list(item.depth)
-        depth[k] = -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
+        depth[k] = 0 if self.unset else -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
         item.depth = depth
         if bpy.data.objects.get(PREVIEW_NAME) is not None:
             try:

@@ -103,9 +103,14 @@ class KEYPOSE_PT_annotate(_ClipPanel, bpy.types.Panel):
             grid = box.grid_flow(columns=2, align=True)
             for k, name in enumerate(LINK_NAMES):
                 state = {1: "away", -1: "toward", 0: "unset"}[item.depth[k]]
-                op = grid.operator("keypose.toggle_depth", text=f"{name}: {state}",
-                                   icon='SORT_DESC' if item.depth[k] > 0 else 'SORT_ASC' if item.depth[k] < 0 else 'DOT')
+                row = grid.row(align=True)
+                op = row.operator("keypose.toggle_depth", text=f"{name}: {state}",
+                                  icon='SORT_DESC' if item.depth[k] > 0 else 'SORT_ASC' if item.depth[k] < 0 else 'DOT')
                 op.link = name
+                sub = row.row(align=True)
+                sub.enabled = item.depth[k] != 0
+                op = sub.operator("keypose.toggle_depth", text="", icon='X')
+                op.link, op.unset = name, True
             box.operator("keypose.preview_lift", icon='ARMATURE_DATA')
         box = layout.box()
         box.prop(s, "use_custom_lengths")

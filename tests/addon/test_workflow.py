@@ -140,6 +140,10 @@ def test_propose_toggle_preview(clip, truth, cache_dir):
     assert bpy.ops.keypose.toggle_depth(link=LINK_NAMES[link]) == {'FINISHED'}
     assert s.keyframes[s.keyframe_index].depth[link] == -before
     assert depth_sign() == -before                                    # the preview followed the toggle
+    assert bpy.ops.keypose.toggle_depth(link=LINK_NAMES[link], unset=True) == {'FINISHED'}
+    assert s.keyframes[s.keyframe_index].depth[link] == 0             # back to "not known"
+    assert bpy.ops.keypose.toggle_depth(link=LINK_NAMES[link]) == {'FINISHED'}
+    assert s.keyframes[s.keyframe_index].depth[link] == 1             # unset -> away, as before
     s.use_custom_lengths = True
     s.limb_lengths[0] = 3.0
     assert bpy.ops.keypose.reset_lengths() == {'FINISHED'}
