@@ -32,7 +32,7 @@ print(json.dumps({{"ms": 1000 * (time.perf_counter() - t)}}))
 """
 
 
-def main(argv=None):
+def measure(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", required=True)
     ap.add_argument("--repo", default=str(Path(__file__).resolve().parents[1]))
@@ -52,4 +52,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    measure()

@@ -26,6 +26,7 @@ Quaternions are (w, x, y, z) at the boundaries.
 from __future__ import annotations
 
 import json
+import types
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -342,6 +343,8 @@ class Placement:
         return self.scale * np.asarray(x, float) @ self.rotation.T + self.offset
 
 
+TRAVEL_FOR_TILT = 0.25
+"""Footprints must spread this share of the height (RMS) before they set the ground's tilt."""
 SOURCE_UP = np.array([0.0, -1.0, 0.0])
 SOURCE_LEFT = np.array([1.0, 0.0, 0.0])
 """A result's up (image up, y down) and the subject's left when facing the camera."""
@@ -371,7 +374,13 @@ def placement(joints_3d: np.ndarray, rest: np.ndarray, floor: float, max_tilt_de
     x = np.asarray(joints_3d, float)
     rest = np.asarray(rest, float)
     up, left = rig_frame(rest)
-    C, _ = Rotation.align_vectors(np.stack([up, left]), np.stack([SOURCE_UP, SOURCE_LEFT]), weights=[10.0, 1.0])
+    # The result's up: the camera's pitch tilts it off the image's, so take the body's own
+    # (ankles -> neck, averaged over the clip; people in sport footage are mostly upright),
+    # unless the clip has no frames standing near the image's up at all.
+    body = x[:, JOINT_INDEX["neck"]] - x[:, [JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"]]].mean(1)
+    body_up = _unit(np.mean(_unit(body), axis=0))
+    src_up = body_up if body_up @ SOURCE_UP > np.cos(np.radians(max_tilt_deg)) else SOURCE_UP
+    C, _ = Rotation.align_vectors(np.stack([up, left]), np.stack([src_up, SOURCE_LEFT]), weights=[10.0, 1.0])
     scale = leg_length(rest) / max(leg_length(x), 1e-12)
     y = scale * x @ C.as_matrix().T
     ankles = [JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"]]
@@ -385,14 +394,19 @@ def placement(joints_3d: np.ndarray, rest: np.ndarray, floor: float, max_tilt_de
         return low @ up, np.column_stack([low @ e1, low @ e2])
     h, p = lower_ankle(y)
     p = p - p.mean(0)
-    # Slopes are damped (ridge) so a clip that stays on one spot keeps its ground level.
-    ridge = np.sqrt(len(h)) * 0.03 * height
+    # A clip that travels is levelled by its footprints (a plane through the lower ankles,
+    # robust to jumps); one that stays near one spot (footprints spread less than a quarter
+    # of the height) cannot tell a slope from its steps and keeps the body's mean up.
+    if np.sqrt(np.mean(np.sum(p ** 2, axis=1))) < TRAVEL_FOR_TILT * height:
+        fit = types.SimpleNamespace(x=np.zeros(3))
+    else:
+        ridge = np.sqrt(len(h)) * 0.03 * height     # a little damping of the slopes
 
-    def residual(v):
-        return np.concatenate([h - v[0] - p @ v[1:], ridge * v[1:]])
-    A = np.vstack([np.column_stack([np.ones(len(h)), p]), np.diag([0.0, ridge, ridge])])
-    start = np.linalg.lstsq(A, np.concatenate([h, [0.0, 0.0, 0.0]]), rcond=None)[0]
-    fit = least_squares(residual, start, loss="soft_l1", f_scale=0.01 * height, x_scale=[height, 1.0, 1.0])
+        def residual(v):
+            return np.concatenate([h - v[0] - p @ v[1:], ridge * v[1:]])
+        A = np.vstack([np.column_stack([np.ones(len(h)), p]), np.diag([0.0, ridge, ridge])])
+        start = np.linalg.lstsq(A, np.concatenate([h, [0.0, 0.0, 0.0]]), rcond=None)[0]
+        fit = least_squares(residual, start, loss="soft_l1", f_scale=0.01 * height, x_scale=[height, 1.0, 1.0])
     normal = _unit(up - fit.x[1] * e1 - fit.x[2] * e2)
     tilt = float(np.degrees(np.arccos(np.clip(normal @ up, -1, 1))))
     T = Rotation.identity() if tilt > max_tilt_deg else Rotation.align_vectors(up[None], normal[None])[0]

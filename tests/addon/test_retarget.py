@@ -128,7 +128,10 @@ def test_feet_stay_on_the_floor(kp):
     ankles = local[:, [JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"]], 2].min(axis=1)
     rest_ankle = rest["joints"][[JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"]], 2].min()
     assert np.abs(ankles - rest_ankle).max() < 0.005, ankles
-    assert out["placement"].ground_tilt_deg == pytest.approx(10.0, abs=0.5)
+    # The camera's 10 degrees of pitch are gone: the world's up in the result lands on the rig's up.
+    to_cam = Rotation.from_euler("x", 10, degrees=True).as_matrix() @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    up = out["placement"].rotation @ to_cam @ mw[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    assert np.degrees(np.arccos(up[2] / np.linalg.norm(up))) < 0.5
 
 
 def test_unrecognised_rig_leaves_the_scene_alone(kp):
