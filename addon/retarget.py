@@ -61,7 +61,7 @@ def rest_pose(rig, bmap: rt.BoneMap) -> dict:
                               np.array([rt.ANCHOR_FRACTION[a] for _, a in anchors]))
     up, _ = rt.rig_frame(joints)
     ends = np.array([np.array(b.head_local) for b in bones] + [np.array(b.tail_local) for b in bones])
-    return {"joints": joints, "floor": float(np.min(ends @ up)), "matrices": mats, "lengths": lengths}
+    return {"joints": joints, "floor": float(np.min(ends @ up)), "matrices": mats, "lengths": lengths, "up": up}
 
 
 def source_rest_quats() -> np.ndarray:
@@ -128,13 +128,13 @@ class _Snapshot:
         ad.use_nla = self.use_nla
 
 
-def _pose_level(rig, level, t, plan_, rest, X) -> None:
-    """Set the pose matrices of one level's bones for frame ``t`` (X: bone -> delta rotation)."""
+def _pose_level(rig, level, t, plan_, rest, X, heads) -> None:
+    """Set the pose matrices of one level's bones for frame ``t``; fills X (bone -> rotation
+    from rest, armature space) and heads (bone -> head position)."""
     pbs = rig.pose.bones
     mats, lengths = rest["matrices"], rest["lengths"]
     rj, wanted, G = rest["joints"], plan_["wanted"][t], plan_["G"][t]
     bmap = rest["map"]
-    heads = {}
 
     def anchor_now(j):
         bone, anchor = bmap.joints[JOINT_NAMES[j]]
@@ -164,6 +164,25 @@ def _pose_level(rig, level, t, plan_, rest, X) -> None:
         m[:3, :3] = rot @ rest_m[:3, :3]
         m[:3, 3] = head
         pbs[bone].matrix = Matrix(m.tolist())
+
+
+def _feet_on_ground(rig, t, plan_, rest, X, heads) -> None:
+    """Move the root along the rig's up so its lower ankle is as high as the placed result's.
+
+    The rig's proportions are not the subject's (nor is where it puts its pelvis), so the
+    legs posed from the result's directions end a little higher or lower than its feet.
+    """
+    bmap, mats, up = rest["map"], rest["matrices"], rest["up"]
+    ankles = [JOINT_NAMES.index(n) for n in ("l_ankle", "r_ankle")]
+    now = []
+    for c in ankles:
+        d = bmap.drivers[JOINT_NAMES[c]]
+        now.append(heads[d] + X[d] @ (rest["joints"][c] - mats[d][:3, 3]))
+    dz = float(np.min(plan_["wanted"][t, ankles] @ up) - np.min(np.array(now) @ up))
+    pb = rig.pose.bones[bmap.drivers["pelvis"]]
+    m = np.array(pb.matrix)
+    m[:3, 3] += dz * up
+    pb.matrix = Matrix(m.tolist())
 
 
 def bake(context, rig, result: dict, bmap: rt.BoneMap | None = None, *, frame_start: int = 1, report=print):
@@ -202,11 +221,12 @@ def _bake_frames(context, rig, bmap, rest, plan_, frame_start, report):
             pbs[b].rotation_mode = 'QUATERNION'
             pbs[b].rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
         for t in range(n):
-            X = {}
+            X, heads = {}, {}
             for i, level in enumerate(order):
                 if i:
                     view_layer.update()
-                _pose_level(rig, level, t, plan_, rest, X)
+                _pose_level(rig, level, t, plan_, rest, X, heads)
+            _feet_on_ground(rig, t, plan_, rest, X, heads)
             quats[t] = [tuple(pbs[b].rotation_quaternion) for b in keyed]
             locs[t] = tuple(pbs[root].location)
             if t % 10 == 9:
