@@ -192,3 +192,38 @@ def test_operator_bakes_with_the_detected_map_and_saves_it_as_a_preset(kp, tmp_p
     with pytest.raises(RuntimeError, match="l_knee.*'Knee.L'"):
         bpy.ops.keypose.retarget()
     assert len(list(art.anim_compat.fcurves_for(rig.animation_data.action, rig))) == keys
+
+
+def test_escape_during_the_bake_puts_the_rig_back(kp):
+    from keypose.addon import jobs
+    rig = rigs.mixamo_rig()
+    bmap = art.bone_map_for(rig)
+    old = bpy.data.actions.new("Walk")
+    rig.animation_data_create().action = old
+    rig.pose.bones["mixamorig:LeftArm"].rotation_mode = 'XYZ'
+    truth = rig_motion(rig, bmap, n=40)
+    rig.pose.bones["mixamorig:LeftArm"].rotation_mode = 'XYZ'
+    gen = art.bake(bpy.context, rig, as_result(truth, rig), frame_start=1)
+    runner = jobs.Runner(jobs.Job("Retarget", None, lambda context, _v: (yield from gen)))
+    runner.start()
+    while runner.poll(bpy.context) is None and runner.done < 10:
+        pass
+    runner.cancel_requested = True
+    assert runner.poll(bpy.context) == 'CANCELLED'
+    assert rig.animation_data.action == old
+    assert rig.pose.bones["mixamorig:LeftArm"].rotation_mode == 'XYZ'
+    assert all(tuple(pb.rotation_quaternion) == (1.0, 0.0, 0.0, 0.0) for pb in rig.pose.bones)
+    assert not any(a.name.endswith(art.ACTION_SUFFIX) for a in bpy.data.actions)
+
+
+def test_the_keypose_skeleton_preset(kp):
+    from keypose.addon import armature
+    from keypose.engine.skeleton import default_limb_lengths
+    lengths = default_limb_lengths(1.6) * np.linspace(0.9, 1.1, 14)      # not the table's proportions
+    rig = armature.build_armature(bpy.context, lengths, body=False)
+    bmap = art.bone_map_for(rig)
+    assert bmap.name == "Keypose Skeleton" and not bmap.followers
+    truth = rig_motion(rig, bmap)
+    art.retarget(bpy.context, rig, as_result(truth, rig), frame_start=1)
+    err = similarity_residual(baked_joints(rig, bmap, 1, N), truth)
+    assert err.max() < 0.02 * 1.6, err.max(0)
