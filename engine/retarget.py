@@ -127,8 +127,9 @@ PRESETS = {
 
 
 def _loose(name: str) -> str:
-    """A bone name without a namespace prefix ("mixamorig:Hips" -> "hips"), lower case."""
-    return name.rsplit(":", 1)[-1].lower()
+    """A bone name without its namespace prefix ("mixamorig:Hips" -> "Hips"); case is kept
+    (Rigify's "head" is not Mixamo's "Head")."""
+    return name.rsplit(":", 1)[-1]
 
 
 def resolve(bmap: BoneMap, bone_names) -> tuple:

@@ -10,7 +10,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from keypose.addon import panels  # noqa: E402
+from keypose.addon import panels, retarget_ui  # noqa: E402
 
 
 class _Button:
@@ -50,7 +50,7 @@ class CheckingLayout:
 
 
 def _draw_all(context):
-    for cls in panels.CLASSES:
+    for cls in panels.CLASSES + retarget_ui.CLASSES:
         if issubclass(cls, bpy.types.Panel):
             cls.draw(types.SimpleNamespace(layout=CheckingLayout()), context)
 
@@ -70,3 +70,18 @@ def test_every_panel_draws_with_keyframes_and_the_list_rows(clip):
     ul = panels.KEYPOSE_UL_keyframes
     for it in s.keyframes:
         ul.draw_item(None, bpy.context, CheckingLayout(), s, it, 0, s, "keyframe_index", 0)
+
+
+def test_retarget_panel_draws_with_a_rig_and_its_map(kp):
+    from tests.addon import rigs
+    state = bpy.context.scene.keypose_retarget
+    state.rig = rigs.mixamo_rig()
+    _draw_all(bpy.context)                                     # the map not filled yet
+    assert bpy.ops.keypose.bone_map_detect() == {'FINISHED'}
+    state.index = 3
+    _draw_all(bpy.context)
+    ul = retarget_ui.KEYPOSE_UL_bone_map
+    for it in state.items:
+        ul.draw_item(None, bpy.context, CheckingLayout(), state, it, 0, state, "index", 0)
+    assert bpy.ops.keypose.bone_map_preset(preset="RIGIFY") == {'FINISHED'}
+    assert state.preset_name == "Rigify" and state.items[0].bone == "head"
