@@ -37,6 +37,8 @@ def bone_map_for(rig, bmap: rt.BoneMap | None = None) -> rt.BoneMap:
     """
     if rig is None or rig.type != 'ARMATURE':
         raise EngineError(f"{getattr(rig, 'name', 'nothing')!s} is not an armature: pick the rig to retarget onto")
+    if rig.mode == 'EDIT':
+        raise EngineError(f"armature {rig.name!r} is in Edit Mode: leave it first (its rest pose is being edited)")
     names, parents = rig_bones(rig)
     if bmap is None:
         try:

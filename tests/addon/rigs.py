@@ -23,8 +23,12 @@ _MIXAMO = {   # bone: (parent, head, tail)
 }
 
 
-def mixamo_rig(name="Mixamo Rig", prefix="mixamorig:"):
-    """An armature with Mixamo's bone names (prefixed as its FBX files are), not connected."""
+def mixamo_rig(name="Mixamo Rig", prefix="mixamorig:", fbx=False):
+    """An armature with Mixamo's bone names (prefixed as its FBX files are), not connected.
+
+    ``fbx``: as Blender's FBX importer leaves a Mixamo file: bones in centimetres along +y
+    (Y-up), the object turned 90 degrees about x and scaled 0.01.
+    """
     arm = bpy.data.armatures.new(name)
     obj = bpy.data.objects.new(name, arm)
     bpy.context.scene.collection.objects.link(obj)
@@ -33,15 +37,21 @@ def mixamo_rig(name="Mixamo Rig", prefix="mixamorig:"):
     for stem, (parent, head, tail) in _MIXAMO.items():
         for side, sx in (("Left", 1.0), ("Right", -1.0)) if "{S}" in stem else (("", 1.0),):
             b = arm.edit_bones.new(prefix + stem.replace("{S}", side))
-            b.head = (sx * head[0], head[1], head[2])
-            b.tail = (sx * tail[0], tail[1], tail[2])
+            if fbx:      # z up -> y up, metres -> centimetres
+                b.head = (100 * sx * head[0], 100 * head[2], -100 * head[1])
+                b.tail = (100 * sx * tail[0], 100 * tail[2], -100 * tail[1])
+            else:
+                b.head = (sx * head[0], head[1], head[2])
+                b.tail = (sx * tail[0], tail[1], tail[2])
             b.roll = 0.3 * sx        # rolls nobody would pick: the retarget must not care
             if parent:
                 b.parent = arm.edit_bones[prefix + parent.replace("{S}", side)]
     bpy.ops.object.mode_set(mode='OBJECT')
     # An FBX import's transform: turned and moved in the world.
     obj.location = (1.5, -2.0, 0.0)
-    obj.rotation_euler = (0.0, 0.0, np.radians(30.0))
+    obj.rotation_euler = (np.radians(90.0) if fbx else 0.0, 0.0, np.radians(30.0))
+    if fbx:
+        obj.scale = (0.01, 0.01, 0.01)
     return obj
 
 

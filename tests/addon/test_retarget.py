@@ -65,8 +65,9 @@ def rig_motion(rig, bmap, n=N, seed=0):
 def as_result(world, rig):
     """The motion as a result would hold it: camera frame (y down), 10 degrees of pitch, scale 0.6."""
     mw = np.array(rig.matrix_world)
+    turn = np.array(rig.matrix_world.to_quaternion().to_matrix())       # without the object's scale
     to_cam = Rotation.from_euler("x", 10, degrees=True).as_matrix() @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
-    return {"joints_3d": 0.6 * (world - mw[:3, 3]) @ (to_cam @ mw[:3, :3]).T}
+    return {"joints_3d": 0.6 * (world - mw[:3, 3]) @ (to_cam @ turn).T}
 
 
 def similarity_residual(got, want):
@@ -88,16 +89,17 @@ def baked_joints(rig, bmap, start, n):
     return np.array(out)
 
 
-@pytest.fixture(params=["mixamo", "rigify"])
+@pytest.fixture(params=["mixamo", "mixamo_fbx", "rigify"])
 def rig(kp, request):
-    return rigs.mixamo_rig() if request.param == "mixamo" else rigs.rigify_rig()
+    return rigs.rigify_rig() if request.param == "rigify" else rigs.mixamo_rig(fbx=request.param == "mixamo_fbx")
 
 
 def test_retarget_follows_the_motion(rig):
     bmap = art.bone_map_for(rig)
     assert bmap.name == ("Mixamo" if "Mixamo" in rig.name else "Rigify")
     truth = rig_motion(rig, bmap)
-    height = float(np.ptp(art.rest_pose(rig, bmap)["joints"][:, 2])) * rig.matrix_world.to_scale()[2]
+    rest = art.rest_pose(rig, bmap)
+    height = float(np.ptp(rest["joints"] @ rest["up"])) * rig.matrix_world.to_scale()[0]   # world units
     out = art.retarget(bpy.context, rig, as_result(truth, rig), frame_start=5)
     assert out["frames"] == (5, 5 + N - 1)
     got = baked_joints(rig, bmap, 5, N)
@@ -110,8 +112,8 @@ def test_retarget_follows_the_motion(rig):
         assert f'pose.bones["{bone}"].rotation_quaternion' in paths
         assert rig.pose.bones[bone].rotation_mode == 'QUATERNION'
     assert [p for p in paths if p.endswith(".location")] == [f'pose.bones["{bmap.drivers["pelvis"]}"].location']
-    # Scale from the legs: the result was 0.6 of the rig.
-    assert out["placement"].scale == pytest.approx(1 / 0.6, rel=0.01)
+    # Scale from the legs: the result was 0.6 of the rig (in world units).
+    assert out["placement"].scale * rig.matrix_world.to_scale()[0] == pytest.approx(1 / 0.6, rel=0.01)
 
 
 def test_feet_stay_on_the_floor(kp):
