@@ -6,7 +6,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from . import armature, tracks
+from . import armature, jobs, tracks
 from ..engine import EngineError
 from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, default_limb_lengths
 from .opsupport import _need_clip, _need_keyframes, analysis_inputs, current_frame, run_analyse, settings_of
@@ -103,8 +103,8 @@ class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class KEYPOSE_OT_propose_joints(bpy.types.Operator):
-    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe"""
+class KEYPOSE_OT_propose_joints(jobs.JobOperator, bpy.types.Operator):
+    """Fill the current keyframe's unmarked joints from the most similar annotated keyframe; Esc cancels"""
     bl_idname = "keypose.propose_joints"
     bl_label = "Propose Joints"
     bl_options = {'REGISTER', 'UNDO'}
@@ -114,28 +114,29 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
     def poll(cls, context):
         return _need_current_keyframe(cls, context)
 
-    def execute(self, context):
+    def prepare(self, context):
+        # A job: with a cold cache the analysis behind a proposal takes seconds.
         s = settings_of(context)
-        frame = current_frame(context)
-        try:
-            ann = tracks.read_annotations(s.clip, s)
-            analysis = run_analyse(analysis_inputs(context))
+        frame, clip, overwrite = current_frame(context), s.clip, self.overwrite
+        ann, inputs = tracks.read_annotations(s.clip, s), analysis_inputs(context)
+
+        def compute(progress):
+            from ..engine import progress as prog
             from ..engine.frames import open_frames
-            src = open_frames(tracks.video_path(s.clip))
             from ..engine.transfer import propose
-            out = propose(frame, src, analysis, ann)
-            have = tracks.joints_at(s.clip, frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        proposed = np.asarray(out[0] if isinstance(out, tuple) else out, float)  # (joints, confidence)
-        n = 0
-        for j, name in enumerate(JOINT_NAMES):
-            if np.isfinite(proposed[j]).all() and (self.overwrite or np.isnan(have[j]).any()):
-                tracks.set_marker(s.clip, tracks.joint_track_name(name), frame, proposed[j])
-                n += 1
-        self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
-        return {'FINISHED'}
+            analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.9))
+            out = propose(frame, open_frames(inputs["video"]), analysis, ann)
+            return np.asarray(out[0] if isinstance(out, tuple) else out, float)   # (joints, confidence)
+
+        def apply(context, proposed):
+            have = tracks.joints_at(clip, frame)
+            n = 0
+            for j, name in enumerate(JOINT_NAMES):
+                if np.isfinite(proposed[j]).all() and (overwrite or np.isnan(have[j]).any()):
+                    tracks.set_marker(clip, tracks.joint_track_name(name), frame, proposed[j])
+                    n += 1
+            self.report({'INFO'}, f"frame {frame}: proposed {n} joints")
+        return jobs.Job("Propose joints", compute, apply)
 
 
 class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
@@ -144,6 +145,7 @@ class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
     bl_label = "Toggle Depth"
     bl_options = {'REGISTER', 'UNDO'}
     link: EnumProperty(name="Link", items=[(n, n, "") for n in LINK_NAMES])
+    unset: BoolProperty(name="Unset", default=False, description="Clear the flag: the depth is not known")
 
     @classmethod
     def poll(cls, context):
@@ -153,7 +155,7 @@ class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
         item = _current_item(context)
         k = LINK_NAMES.index(self.link)
         depth = list(item.depth)
-        depth[k] = -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
+        depth[k] = 0 if self.unset else -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
         item.depth = depth
         if bpy.data.objects.get(PREVIEW_NAME) is not None:
             try:

@@ -93,7 +93,7 @@ class KEYPOSE_OT_add_setup_tracks(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class KEYPOSE_OT_learn_subject(bpy.types.Operator):
+class KEYPOSE_OT_learn_subject(jobs.JobOperator, bpy.types.Operator):
     """Learn the person's head and feet colours from the set-up frame (checks the set-up marks)"""
     bl_idname = "keypose.learn_subject"
     bl_label = "Learn Subject"
@@ -102,22 +102,25 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
     def poll(cls, context):
         return _need_setup(cls, context)
 
-    def execute(self, context):
+    def prepare(self, context):
+        # A job: the first call loads OpenCV and decodes the video (seconds on a long file).
         s = settings_of(context)
-        try:
-            setup = _setup_or_error(s.clip, s)
+        setup, video = _setup_or_error(s.clip, s), tracks.video_path(s.clip)
+
+        def compute(progress):
             from ..engine.frames import open_frames
-            src = open_frames(tracks.video_path(s.clip))
-            image = src.read(setup["frame"])
+            image = open_frames(video).read(setup["frame"])
             if image is None:
-                raise EngineError(f"{tracks.video_path(s.clip)}: frame {setup['frame']} cannot be decoded")
-            from ..engine.localise import learn_head_feet
-            learn_head_feet(image, setup)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}")
-        return {'FINISHED'}
+                raise EngineError(f"{video}: frame {setup['frame']} cannot be decoded")
+            from ..engine.setup_check import learn_subject   # the local surround when the frame-wide colours fail
+            return learn_subject(image, setup)
+
+        def apply(context, learnt):
+            _model, notes, _weak = learnt
+            for note in notes:
+                self.report({'WARNING'}, note)
+            self.report({'INFO'}, f"learnt the subject on frame {setup['frame']}")
+        return jobs.Job("Learn subject", compute, apply)
 
 
 # ---------------------------------------------------------------------------- analyse
