@@ -45,6 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shared-keyframes", action="store_true",
                    help="choose one keyframe set for both body parts together: fewer frames to annotate, "
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
+    p.add_argument("--phase", default="all", choices=("analyse", "reconstruct", "render", "all"),
+                   help="run one phase (each may run apart in the same OUT, and an unchanged one is skipped): "
+                        "analyse (keyframes to annotate), reconstruct (result.npz, report), render "
+                        "(scene.blend, motion.bvh, verify/); default all")
     p.add_argument("--joints-2d", default="transfer", help="where every frame's 2D joints come from "
                                                           "(runner.providers; default transfer: the paper's)")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
@@ -73,7 +77,8 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=runner.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d)
+        render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d,
+        phase=args.phase)
 
 
 VERIFY_TILES = 24
@@ -354,6 +359,8 @@ def main(argv=None) -> int:
     if outcome.code != runner.EXIT_OK:
         print(outcome.message, file=sys.stderr)
         return outcome.code
+    if outcome.message:
+        print(outcome.message)
     print_summary(outcome)
     return runner.EXIT_OK
 

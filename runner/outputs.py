@@ -15,7 +15,7 @@ RUN_FORMAT = "keypose-batch-run"
 # Everything a run writes into its folder; --overwrite removes exactly these (never the
 # annotation file, wherever it is).
 OUTPUT_FILES = ("result.npz", "scene.blend", "scene.blend1", "motion.bvh", "report.html", "metrics.json",
-                "keyframes.png", "annotations.todo.json", RUN_FILE)
+                "keyframes.png", "annotations.todo.json", RUN_FILE, "phases.json")
 OUTPUT_DIRS = ("verify", "cache")
 
 def check_output_folder(settings: Settings) -> bool:

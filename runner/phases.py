@@ -37,10 +37,10 @@ from ..engine.fileio import atomic_write_json
 from .inputs import (annotated_mask, describe_incomplete, keyframe_parts, load_annotations, load_reference_camera,
                      load_truth, open_video, save_template, shift_frames, template)
 from .outputs import check_output_folder, clear_outputs, write_run_file
-from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, BatchError, Outcome, Settings,
-                       check_options)
+from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, EXIT_OK, BatchError, Outcome,
+                       Settings, check_options)
 from .summary import headline_metrics, jsonable, write_keyframe_sheet, write_report
-from . import providers
+from . import providers, stamps
 
 
 @dataclass
@@ -75,7 +75,14 @@ class RunState:
 
 def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
         blender_steps: Optional[Callable] = None) -> Outcome:
-    """Run the batch: phase one (analyse, list keyframes) and, when annotated, phase two.
+    """Run the batch's phases (``settings.phase``): analyse, reconstruct, render, or all three.
+
+    Each phase can run apart, in the same output folder: ``analyse`` writes the analysis
+    cache, ``keyframes.png`` and (without a truth) the annotation template; ``reconstruct``
+    writes ``result.npz``, ``metrics.json`` (with a truth) and ``report.html``; ``render``
+    writes ``scene.blend``, ``motion.bvh`` and ``verify/`` from that ``result.npz``.  A phase
+    whose inputs and code are unchanged since it last finished there is skipped
+    (:mod:`runner.stamps`); one killed part-way is redone.
 
     Parameters
     ----------
@@ -89,7 +96,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     Returns
     -------
     Outcome
-        ``code`` 0, or 3 / 5 when annotation is needed (phase one).
+        ``code`` 0, or 3 / 5 when annotation is needed before reconstructing.
 
     Raises
     ------
@@ -97,29 +104,96 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
         Bad input (2), busy output folder (4); engine.Cancelled when cancelled.
     """
     t_run = time.monotonic()
+    phase, result_path = settings.phase, settings.out / "result.npz"
+    if phase == "render" and not result_path.exists():
+        raise BatchError(EXIT_BAD_INPUT, f"--phase render: {result_path} does not exist; run --phase "
+                                         f"reconstruct (or all) on this folder first")
     state = prepare(settings, log)
     if not set_up(state):
         return state.outcome
     analyse_phase(state, progress)
-    ann_local = annotations_phase(state)
-    if ann_local is None:
-        return state.outcome
     outcome = state.outcome
-    arrays = reconstruct_phase(state, ann_local, progress)
-    result_path = settings.out / "result.npz"
-    state.timed("save", results.save, result_path, **arrays)
+    if phase == "analyse":
+        return _finish_analysis(state)
+    if phase == "render":
+        arrays = results.load(result_path)
+    else:
+        ann_local = annotations_phase(state)
+        if ann_local is None:
+            return outcome
+        arrays = _reconstruct_once(state, ann_local, result_path, progress)
     outcome.paths["result"] = result_path
-    if blender_steps is not None:     # armature, BVH, verification renders
-        outcome.paths.update(blender_steps(result_path, settings, state.source, state.truth, state.ref_camera,
-                                           outcome) or {})
+    if phase in ("render", "all") and blender_steps is not None:     # armature, BVH, verification renders
+        _render_once(state, result_path, blender_steps)
     per_frame = evaluate_phase(state, result_path)
     outcome.timings["total"] = time.monotonic() - t_run
     outcome.headline["wall_time_s"] = outcome.timings["total"]
     state.timed("report", write_report, settings, state.source, state.analysis, arrays, outcome, per_frame,
                 state.sheet_path)
     outcome.paths["report"] = settings.out / "report.html"
-    write_run_file(settings, "done", headline=jsonable(outcome.headline), timings=outcome.timings)
+    write_run_file(settings, "done" if phase == "all" else f"{phase} done", headline=jsonable(outcome.headline),
+                   timings=outcome.timings)
     return outcome
+
+
+def _finish_analysis(state: RunState) -> Outcome:
+    """``--phase analyse``: the keyframes to annotate listed (template or to-do), exit code 0."""
+    settings, outcome = state.settings, state.outcome
+    if state.truth is None:
+        ann_local = annotations_phase(state)
+        if ann_local is None:      # the template / to-do list is written: that is this phase's output
+            outcome.code = EXIT_OK
+    write_run_file(settings, "analysed", keyframes=[int(f) + state.start for f in sorted(state.parts)])
+    outcome.message = outcome.message or (f"analysed: {len(state.parts)} keyframes of {len(state.source)} frames "
+                                          f"(contact sheet {state.sheet_path})")
+    return outcome
+
+
+def _reconstruct_key(state: RunState) -> str:
+    st = state.settings
+    options = {"identity": st.identity(), "alpha": st.alpha, "T": st.T, "beta": st.beta,
+               "shared": st.shared_keyframes, "solver": st.solver, "joints_2d": st.joints_2d, "fps": st.fps,
+               "setup_frame": st.setup_frame, "truth": None if st.truth is None else str(st.truth)}
+    return stamps.key(options, files=(st.video, st.annotations, st.truth))
+
+
+def _reconstruct_once(state: RunState, ann_local, result_path, progress) -> dict:
+    """Phase two, or the ``result.npz`` it already wrote from the same inputs and code."""
+    out = state.settings.out
+    # The key is worked out only when there is a stamp to compare with: hashing the code first
+    # would move the heap under the first run's arrays, and the transfer's float sums are not
+    # yet bit-stable under a change of alignment (about 1e-7 px; BENCHMARKS.md).
+    if stamps.has(out, "reconstruct"):
+        if stamps.is_done(out, "reconstruct", _reconstruct_key(state), outputs=("result.npz",)):
+            state.log(f"reconstruct: {result_path} is up to date (same annotations, options and code)")
+            return results.load(result_path)
+        stamps.forget(out, "reconstruct", "render")
+    arrays = reconstruct_phase(state, ann_local, progress)
+    state.timed("save", results.save, result_path, **arrays)
+    stamps.mark_done(out, "reconstruct", _reconstruct_key(state))
+    return arrays
+
+
+def _render_once(state: RunState, result_path, blender_steps) -> None:
+    st, outcome = state.settings, state.outcome
+    options = {"render": st.render, "verify_every": st.verify_every,
+               "reference_camera": None if st.reference_camera is None else str(st.reference_camera),
+               "reference_video": None if st.reference_video is None else str(st.reference_video)}
+    def key():
+        return stamps.key(options, files=(result_path, st.reference_camera, st.reference_video, st.truth),
+                          code=("engine", "runner", "addon"))
+    wanted = ("scene.blend", "motion.bvh") + (("verify/contact_sheet.png",) if st.reference_camera else ())
+    if st.render and stamps.has(st.out, "render") and stamps.is_done(st.out, "render", key(), outputs=wanted):
+        state.log("render: scene.blend, motion.bvh and verify/ are up to date")
+        outcome.paths.update({"verify": st.out / "verify", "bvh": (st.out / "motion.bvh").resolve(),
+                              "blend": (st.out / "scene.blend").resolve()})
+        if (st.out / "verify" / "contact_sheet.png").exists():
+            outcome.paths["verify_sheet"] = st.out / "verify" / "contact_sheet.png"
+        return
+    stamps.forget(st.out, "render")
+    outcome.paths.update(blender_steps(result_path, st, state.source, state.truth, state.ref_camera, outcome) or {})
+    if st.render:
+        stamps.mark_done(st.out, "render", key())
 
 
 def prepare(settings: Settings, log: Callable[[str], None] = print) -> RunState:

@@ -13,6 +13,11 @@ import numpy as np
 
 from .providers import NAMES as PROVIDER_NAMES
 
+PHASES = ("analyse", "reconstruct", "render", "all")
+"""``analyse``: the analysis and the keyframes to annotate; ``reconstruct``: 2D joints, 3D,
+``result.npz``, metrics, report; ``render``: scene.blend, motion.bvh, verify/ from the
+``result.npz`` there; ``all``: the three in order."""
+
 EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
@@ -38,7 +43,7 @@ class Settings:
     is scored against it.  ``fps`` overrides the video's frame rate (image folders have none
     and are read at 30): it sets T and the refinement's smoothing.  ``reference_camera`` is a
     JSON of K, R, t, a ``truth.npz``, or a ``.blend`` holding a camera.  ``joints_2d``
-    names the 2D-joint provider (:mod:`runner.providers`).
+    names the 2D-joint provider (:mod:`runner.providers`); ``phase`` one of :data:`PHASES`.
     """
     video: Path
     out: Path
@@ -58,6 +63,7 @@ class Settings:
     render: bool = True
     fps: Optional[float] = None
     joints_2d: str = "transfer"
+    phase: str = "all"
 
     def __post_init__(self):
         self.video = Path(self.video)
@@ -107,6 +113,8 @@ def check_options(settings: Settings) -> None:
         raise BatchError(EXIT_BAD_INPUT, f"--T {settings.T}: must be at least 1 frame")
     if settings.beta is not None and not (np.isfinite(settings.beta) and settings.beta > 0):
         raise BatchError(EXIT_BAD_INPUT, f"--beta {settings.beta}: must be a positive number")
+    if settings.phase not in PHASES:
+        raise BatchError(EXIT_BAD_INPUT, f"--phase {settings.phase}: unknown; one of {', '.join(PHASES)}")
     if settings.joints_2d not in PROVIDER_NAMES:
         raise BatchError(EXIT_BAD_INPUT, f"--joints-2d {settings.joints_2d}: unknown; one of {', '.join(PROVIDER_NAMES)}")
     if settings.reference_video is not None and not settings.reference_video.exists():
