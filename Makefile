@@ -7,7 +7,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv browser test test-engine demo bench scene extension clean
+.PHONY: venv browser test test-engine demo bench scene extension dask clean
 
 venv: $(STAMP)
 
@@ -41,6 +41,10 @@ bench: $(STAMP)
 
 extension: $(STAMP)
 	$(PY) -m addon.build_extension
+
+# Optional: Dask for many videos (runner/many.py); never part of the Blender extension.
+dask: $(STAMP)
+	$(PY) -m pip install -q -r requirements-dask.txt
 
 clean:
 	rm -rf out build dist .pytest_cache

@@ -10,7 +10,7 @@ truth, annotations, reference camera, checked), :mod:`runner.outputs` (the outpu
 arithmetic and verification pictures for :mod:`addon`).
 
 Imports only :mod:`engine` (relatively); :mod:`addon` imports this, never the reverse.
-Importing this package imports nothing heavy.
+Importing this package imports nothing (names load on first use).
 
 Exit codes of a run:
 
@@ -28,6 +28,14 @@ code  meaning
 130   cancelled (Ctrl+C)
 ====  ========================================================================
 """
-from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_CANCELLED, EXIT_INTERNAL,  # noqa: F401
-                       EXIT_KEYFRAMES_MISSING, EXIT_OK, EXIT_OUTPUT_BUSY, BatchError, Outcome, Settings,
-                       parse_frames)
+_SETTINGS_NAMES = ("EXIT_ANNOTATE", "EXIT_BAD_INPUT", "EXIT_CANCELLED", "EXIT_INTERNAL", "EXIT_KEYFRAMES_MISSING",
+                   "EXIT_OK", "EXIT_OUTPUT_BUSY", "BatchError", "Outcome", "Settings", "parse_frames")
+
+
+def __getattr__(name):
+    # Loaded on first use, so that ``python -m runner.many`` can start before the repository
+    # is loaded as ``keypose`` (nothing here may import upwards at import time).
+    if name in _SETTINGS_NAMES:
+        from . import settings
+        return getattr(settings, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -88,8 +88,6 @@ def test_the_graph_covers_the_packages():
 def test_no_upward_import(name):
     up = [m for m in GRAPH[name][0] if _layer(m) > _layer(name)
           and not (name.startswith("bench") and m.startswith("scenes"))]
-    # addon.package (the loader) is stdlib only; scenes and bench call it to load the repository.
-    up = [m for m in up if not (m == "addon.package" and _layer(name) >= LAYERS["scenes"])]
     assert not up, f"{name} imports {up} from a layer above"
 
 
