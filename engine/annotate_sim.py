@@ -92,8 +92,18 @@ def depth_flags(joints_cam: np.ndarray) -> np.ndarray:
     return np.where(dz >= 0, 1, -1).astype(np.int8)
 
 
+def joint_bias(seed: int, bias: float) -> np.ndarray:
+    """Systematic click offsets of one run: (J, 2), in units of the figure's height.
+
+    Each joint's offset is a 2D normal draw of standard deviation ``bias`` per axis, fixed
+    by ``seed`` for the whole run (a person places a hip low on every frame, not at random).
+    """
+    return float(bias) * np.random.default_rng([int(seed), 7919]).standard_normal((J, 2))
+
+
 def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=None,
-             hidden_factor: float = HIDDEN_FACTOR, setup_frame=None, video: str = "") -> Annotations:
+             hidden_factor: float = HIDDEN_FACTOR, setup_frame=None, video: str = "",
+             bias: float = 0.0, flags: str = "all", prior=None) -> Annotations:
     """Annotate ``frames`` of a scene as a careful person would.
 
     Parameters
@@ -117,6 +127,16 @@ def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=No
         Also place the set-up marks (:func:`setup_marks`) on this frame.
     video : str
         Written to the file as information.
+    bias : float
+        Systematic per-joint offsets (:func:`joint_bias`), as a share of the figure's height
+        in the image (truth ``height_px``, else the 2D joints' extent); 0 = none.
+    flags : {"all", "doubtful"}
+        "all": every depth flag set from the truth.  "doubtful": the pose prior proposes the
+        flags (:func:`engine.prior.propose.propose_from_clicks` on the noisy clicks) and the
+        person sets only those below :data:`engine.prior.propose.DOUBTFUL`; the others stay as
+        proposed, right or wrong, and are listed in ``Annotations.proposed``.
+    prior : PosePrior or path, optional
+        The prior of ``flags="doubtful"`` (default the committed one).
 
     Returns
     -------
@@ -134,7 +154,27 @@ def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=No
     noise = np.stack([_rng(seed, f).standard_normal((J, 2)) for f in frames]) if frames.size \
         else np.zeros((0, J, 2))
     marked = pts + noise * per_joint[..., None]
-    flags = depth_flags(np.asarray(truth["joints_cam"], np.float64)[frames])
+    if bias:
+        tall = (np.asarray(truth["height_px"], np.float64)[frames] if "height_px" in truth
+                else np.ptp(pts[..., 1], axis=1))
+        marked = marked + joint_bias(seed, bias)[None] * tall[:, None, None]
+    true_flags = depth_flags(np.asarray(truth["joints_cam"], np.float64)[frames])
+    proposed = {}
+    if flags == "doubtful" and frames.size:
+        from .prior import model, propose
+        from .skeleton import LINK_NAMES, default_limb_lengths
+        pp = prior if isinstance(prior, model.PosePrior) else model.load(prior)
+        noise_k = 0.02 * np.ptp(marked[..., 1], axis=1)
+        guess, prob = propose.propose_from_clicks(pp, marked, default_limb_lengths(), noise_k)
+        doubtful = prob < propose.DOUBTFUL
+        set_now = np.where(doubtful, true_flags, 0)
+        guess, _ = propose.propose_from_clicks(pp, marked, default_limb_lengths(), noise_k, set_now)
+        true_flags = np.where(doubtful, true_flags, guess).astype(np.int8)
+        proposed = {int(f): tuple(LINK_NAMES[i] for i in np.flatnonzero(~doubtful[k]))
+                    for k, f in enumerate(frames)}
+    elif flags != "all":
+        raise EngineError(f"flags must be 'all' or 'doubtful', got {flags!r}")
+    flags = true_flags
 
     if parts is None:
         rows = [["upper", "lower"]] * frames.size
@@ -147,6 +187,7 @@ def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=No
     ann = Annotations(image_size=(width, height), video=video)
     for k, f in enumerate(frames):
         ann.set_keyframe(int(f), marked[k], flags[k], rows[k])
+    ann.proposed = proposed
     if setup_frame is not None:
         ann.setup = setup_marks(truth, setup_frame, sigma_px=sigma_px, seed=seed)
     return ann
@@ -203,13 +244,17 @@ def main(argv=None) -> int:
     parser.add_argument("--setup-frame", type=int, help="also place the set-up marks on this frame")
     parser.add_argument("--sigma", type=float, default=2.0, help="click noise in px at 640x360 (default 2)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bias", type=float, default=0.0,
+                        help="systematic per-joint offsets, share of the figure's height (e.g. 0.02)")
+    parser.add_argument("--flags", choices=("all", "doubtful"), default="all",
+                        help="set every depth flag, or only those the pose prior doubts")
     parser.add_argument("--video", default="", help="video name to record in the file")
     args = parser.parse_args(argv)
     from .evaluate import load_truth
     try:
         truth = load_truth(args.truth)
         ann = simulate(truth, _parse_frames(args.frames), sigma_px=args.sigma, seed=args.seed,
-                       setup_frame=args.setup_frame, video=args.video)
+                       setup_frame=args.setup_frame, video=args.video, bias=args.bias, flags=args.flags)
         saved = save(ann, args.out)
     except EngineError as exc:
         print(f"error: {exc}", file=sys.stderr)

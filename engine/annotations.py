@@ -14,8 +14,9 @@ Format ``keypose-annotations``, version 1, JSON::
         {"frame": 12,                          # 0-based frame index
          "parts": ["upper", "lower"],          # which keyframe sets chose it
          "joints": {"head": [x, y], "neck": [x, y], ...},  # null or absent = not marked
-         "depth": {"neck-head": "toward", "r_elbow-r_wrist": "away", ...}}
-      ]
+         "depth": {"neck-head": "toward", "r_elbow-r_wrist": "away", ...},
+         "proposed": ["neck-head", ...]}      # optional: flags the pose prior proposed and
+      ]                                       # the person left; absent = every flag set
     }
 
 Pixels are (x, y) from the top-left.  A link's ``depth`` says where its child end lies
@@ -63,6 +64,9 @@ class Annotations:
         ``{"frame": int, "head": (x, y), "l_foot": (x, y), "r_foot": (x, y)}``.
     image_size : tuple (width, height) or None
     video : str
+    proposed : dict
+        ``{frame: tuple of link names}``: flags proposed by the pose prior and left by the
+        person (:func:`engine.prior.propose.propose_from_clicks`); other flags were set.
     """
     frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     joints: np.ndarray = field(default_factory=lambda: np.zeros((0, J, 2)))
@@ -72,6 +76,7 @@ class Annotations:
     setup: Optional[dict] = None
     image_size: Optional[tuple] = None
     video: str = ""
+    proposed: dict = field(default_factory=dict)
 
     def lengths(self) -> np.ndarray:
         """(L,) limb lengths to use: the annotated ones or the anthropometric table."""
@@ -224,6 +229,11 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
         if not isinstance(parts, (list, tuple)) or any(p not in ("upper", "lower") for p in parts):
             raise EngineError(f"{where}: parts must be 'upper' and/or 'lower', got {parts}")
         ann.set_keyframe(frame, joints, depth, list(parts))
+        proposed = row.get("proposed")
+        if proposed is not None:
+            if not isinstance(proposed, list) or any(n not in LINK_INDEX for n in proposed):
+                raise EngineError(f"{where}: 'proposed' must list link names; links are {list(LINK_NAMES)}")
+            ann.proposed[frame] = tuple(proposed)
     return ann
 
 
@@ -236,6 +246,8 @@ def to_dict(ann: Annotations) -> dict:
         depth = {name: _DEPTH_NAMES[int(ann.depth[k, i])]
                  for i, name in enumerate(LINK_NAMES) if ann.depth[k, i] != 0}
         keyframes.append({"frame": int(frame), "parts": list(ann.parts[k]), "joints": joints, "depth": depth})
+        if int(frame) in ann.proposed:
+            keyframes[-1]["proposed"] = list(ann.proposed[int(frame)])
     setup = None
     if ann.setup is not None:
         setup = {"frame": int(ann.setup["frame"]),

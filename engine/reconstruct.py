@@ -31,6 +31,7 @@ from .results import STATUS_NAMES, validate
 from .skeleton import J, JOINT_NAMES, LINKS, ROOT, default_limb_lengths
 
 SOLVERS = ("lsq", "paper", "none")
+LIFTS = ("taylor", "map")
 LENGTHS = ("annotation", "table", "footage")
 CLICK_NOISE = 0.02
 """Assumed click noise on keyframes (standard deviation per coordinate) as a fraction of the
@@ -59,7 +60,7 @@ def _check_inputs(joints_2d, confidence):
 
 
 def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_from="keyframes",
-               xc=None, conf=None, fps=None):
+               xc=None, conf=None, fps=None, method="taylor", prior=None):
     """Lift the annotated frames used by either keyframe set; errors name frame and joint."""
     ann_frames = np.asarray(annotations.frames, dtype=np.int64)
     used = []
@@ -79,6 +80,9 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_fr
     depth = np.asarray(annotations.depth)[rows]
     figure = np.ptp(x[..., 1], axis=1) if len(x) else np.zeros(0)   # head-to-foot extent, px
     noise = float(click_noise) * np.nan_to_num(figure)
+    if method == "map":
+        from .keypose_lift import lift_map
+        return (frames,) + lift_map(x, depth, lengths, noise, frames, prior)
     joints_3d, s = lift(x, depth, lengths, frames=frames, noise_px=noise)
     if scale_from == "sequence":
         # The camera's scale from every frame's 2D (lift.sequence_scale), not one keyframe's.
@@ -86,7 +90,7 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, scale_fr
         window = int(round(DEFAULT_FPS if fps is None else float(fps)))
         s_seq = sequence_scale(xc, conf, lengths, sigma, window)
         joints_3d, s = lift(x, depth, lengths, frames=frames, scale=s_seq[frames])
-    return frames, joints_3d, s
+    return frames, joints_3d, s, lengths, {}
 
 
 def _lengths(choice, annotations, x2, conf, fps):
@@ -120,7 +124,8 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                click_noise=CLICK_NOISE, scale_from="keyframes", lengths=None, progress=None) -> dict:
+                click_noise=CLICK_NOISE, scale_from="keyframes", lengths=None, progress=None,
+                lift="taylor", prior=None) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -160,6 +165,13 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         cmu_002_07 89.7 / 82.1 / 76.0 mm.
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
+    lift : {"taylor", "map"}
+        Key poses by Taylor's rule (Bayesian with ``click_noise``; the paper's method), or all
+        together as one MAP problem under the pose prior (:mod:`engine.keypose_map`; the
+        person's limb lengths are then solved too).  A prior that cannot be loaded falls back
+        to Taylor's rule with a warning (``lift_warning`` in the result).
+    prior : path-like or engine.prior.model.PosePrior, optional
+        The prior of ``lift="map"``; default the committed ``engine/data/pose_prior.npz``.
 
     Returns
     -------
@@ -188,8 +200,10 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     report(progress, 0, 100, "3D key poses")
     if scale_from not in ("sequence", "keyframes"):
         raise EngineError(f"scale_from must be 'sequence' or 'keyframes', got {scale_from!r}")
-    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre, click_noise,
-                                           scale_from, xc, conf, fps)
+    if lift not in LIFTS:
+        raise EngineError(f"unknown lift {lift!r}; choose one of {LIFTS}")
+    key_frames, key_3d, key_s, lengths, lift_info = _key_poses(
+        annotations, keyframes, n, lengths, centre, click_noise, scale_from, xc, conf, fps, lift, prior)
     report(progress, 5, 100, "interpolating key poses")
     smooth = interpolate(xc, conf, keyframes, key_frames, key_3d, key_s, lengths, T=T)
     report(progress, 15, 100, "interpolating key poses")
@@ -231,6 +245,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         "outlier": outlier,
         "principal_point": centre,
     }
+    result.update(lift_info)
     if fps is not None:
         result["fps"] = np.float64(fps)
     for key in ("joints_3d", "initial_joints_3d", "link_quats", "scale", "root"):

@@ -1,0 +1,115 @@
+"""Depth flags proposed by the prior: for every link, the flag and its probability.
+
+Under (scaled) orthography a link's depth flag does not change the image, so the 2D and the
+depth magnitudes fix the pose up to one sign per link; the prior chooses among the ``2^L``
+sign patterns.  A greedy search (single flips that lower ``-log p``, from both all-toward and
+all-away starts) finds the best pattern; a link's probability is its flag's posterior with
+every other flag held: ``1 / (1 + exp(-(cost(flipped) - cost(best))))``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..skeleton import L
+from .model import PosePrior
+
+MAX_SWEEPS = 3 * L
+
+
+def _flip_costs(prior: PosePrior, d):
+    """(K, L) cost of each single flip of ``d (K, L, 3)``."""
+    flipped = np.repeat(d[:, None], L, axis=1)
+    idx = np.arange(L)
+    flipped[:, idx, idx, 2] *= -1.0
+    return prior.pose_cost(flipped)
+
+
+def _descend(prior, d, fixed):
+    cost = prior.pose_cost(d)
+    for _ in range(MAX_SWEEPS):
+        flips = _flip_costs(prior, d)
+        flips[:, fixed] = np.inf
+        best = np.argmin(flips, axis=1)
+        gain = cost - flips[np.arange(len(d)), best]
+        todo = np.flatnonzero(gain > 1e-9)
+        if not todo.size:
+            break
+        d[todo, best[todo], 2] *= -1.0
+        cost[todo] = flips[todo, best[todo]]
+    return d, cost
+
+
+def propose_flags(prior: PosePrior, directions, given=None):
+    """The prior's depth flag of every link and its probability.
+
+    Parameters
+    ----------
+    prior : PosePrior
+    directions : ndarray of shape (K, L, 3)
+        Unit link directions in the camera frame (z away); the signs of ``z`` are ignored.
+    given : ndarray of shape (K, L), int, optional
+        Flags the person set (+1 / -1; 0 = not set): kept, and the others proposed given them.
+
+    Returns
+    -------
+    flags : ndarray of shape (K, L), int8
+        +1 "away", -1 "toward".
+    probability : ndarray of shape (K, L)
+        Posterior probability of each proposed flag (1 where given).
+
+    """
+    d = np.array(directions, dtype=np.float64, copy=True)
+    k = len(d)
+    given = np.zeros((k, L), np.int8) if given is None else np.asarray(given, np.int8)
+    fixed = given != 0
+    mag = np.abs(d[..., 2])
+    best_d, best_c = None, None
+    for start in (1.0, -1.0):
+        trial = d.copy()
+        trial[..., 2] = np.where(fixed, given * mag, start * mag)
+        # one fixed mask for all keyframes is not possible: descend per pattern of fixed links
+        out = np.empty_like(trial)
+        cost = np.empty(k)
+        for mask in np.unique(fixed, axis=0):
+            rows = np.flatnonzero((fixed == mask).all(axis=1))
+            out[rows], cost[rows] = _descend(prior, trial[rows], mask)
+        if best_d is None:
+            best_d, best_c = out, cost
+        else:
+            better = cost < best_c
+            best_d[better], best_c[better] = out[better], cost[better]
+    flags = np.where(best_d[..., 2] >= 0, 1, -1).astype(np.int8)
+    delta = _flip_costs(prior, best_d) - best_c[:, None]
+    prob = 1.0 / (1.0 + np.exp(-np.clip(delta, -50, 50)))
+    prob = np.where(fixed, 1.0, prob)
+    return flags, prob
+
+
+DOUBTFUL = 0.9
+"""A proposed flag below this probability is left for the person to set."""
+
+
+def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=None):
+    """Proposed flags of clicked keyframes: depth magnitudes from the Bayesian Taylor lift
+    (:func:`engine.lift.lift`, which the flags do not change), signs from the prior.
+
+    Parameters
+    ----------
+    prior : PosePrior
+    joints_2d : ndarray of shape (K, J, 2)
+        Clicks, pixels.
+    lengths : ndarray of shape (L,)
+    noise_px : float or ndarray of shape (K,)
+        Click noise (> 0 for the Bayesian depths).
+    given : ndarray of shape (K, L), optional
+        Flags already set (0 = not set).
+
+    Returns
+    -------
+    flags : ndarray of shape (K, L), int8
+    probability : ndarray of shape (K, L)
+    """
+    from ..lift import lift, link_directions
+    x = np.asarray(joints_2d, np.float64)
+    joints, _ = lift(x, np.ones((len(x), L), np.int8), lengths, noise_px=noise_px)
+    return propose_flags(prior, link_directions(joints), given)
