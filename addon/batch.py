@@ -51,6 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="choose one keyframe set for both body parts together: fewer frames to annotate, "
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
+    p.add_argument("--lift", default="taylor", choices=("taylor", "map"),
+                   help="key poses by Taylor's rule (the paper's) or all together as one MAP problem "
+                        "under the pose prior (engine.keypose_map)")
+    p.add_argument("--annotator-noise", type=float, default=2.0,
+                   help="simulated annotator: click noise in px at 640x360 (default 2)")
+    p.add_argument("--annotator-bias", type=float, default=0.0,
+                   help="simulated annotator: per-joint offsets, share of the figure's height (e.g. 0.02)")
+    p.add_argument("--annotator-flags", default="all", choices=("all", "doubtful"),
+                   help="simulated annotator: set every depth flag, or only those the pose prior doubts")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
     p.add_argument("--reference-video", help="reference view (video or PNG folder) shown beside the renders")
@@ -76,7 +85,8 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps)
+        render=not args.no_render, fps=args.fps, lift=args.lift, sim_sigma=args.annotator_noise,
+        sim_bias=args.annotator_bias, sim_flags=args.annotator_flags)
 
 
 VERIFY_TILES = 24

@@ -84,6 +84,10 @@ class Settings:
     beta: Optional[float] = None
     shared_keyframes: bool = False
     solver: str = "lsq"
+    lift: str = "taylor"
+    sim_sigma: float = 2.0
+    sim_bias: float = 0.0
+    sim_flags: str = "all"
     reference_camera: Optional[Path] = None
     reference_video: Optional[Path] = None
     truth: Optional[Path] = None
@@ -440,7 +444,8 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     if truth is not None:
         from ..engine import annotate_sim
         ann_local = timed("annotate", annotate_sim.simulate, truth, needed, parts=[parts[int(f)] for f in needed],
-                          video=str(settings.video))
+                          video=str(settings.video), sigma_px=settings.sim_sigma, bias=settings.sim_bias,
+                          flags=settings.sim_flags)
         ann_local.setup = setup
         ann_local.image_size = tuple(source.size)
         ann_local.video = str(settings.video)
@@ -485,10 +490,15 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
                                       progress=progress)
         result = timed("reconstruct", reconstruct, joints_2d, confidence,
                        {"upper": analysis.upper, "lower": analysis.lower}, ann_local, solver=settings.solver,
-                       fps=source.fps, progress=progress)
+                       fps=source.fps, progress=progress, lift=settings.lift)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"reconstruction: {exc}") from None
     arrays = dict(result)
+    if "lift_warning" in arrays:
+        log(f"warning: {arrays['lift_warning']}")
+    if len(arrays.get("check_flags", ())):
+        log("check these depth flags (the pose prior strongly disagrees; yours were kept): "
+            + ", ".join(str(c) for c in arrays["check_flags"]))
     arrays.setdefault("joints_2d", joints_2d)
     arrays.setdefault("confidence", confidence)
     arrays.setdefault("annotated_frames", np.asarray(ann_local.frames, np.int64))
@@ -612,7 +622,7 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
                            f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, "
                            f"{'one keyframe set for both parts' if settings.shared_keyframes else 'keyframes per part'}, "
-                           f"solver {settings.solver}")
+                           f"solver {settings.solver}, lift {settings.lift}")
     for name, p in sorted(outcome.paths.items()):
         headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]

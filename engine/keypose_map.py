@@ -115,8 +115,9 @@ def _solve_keys(q, lengths, args, iterations):
         diag = np.einsum("kii->ki", jtj)
         step = -_spd_solve(jtj + (lam[:, None] * (diag + 1e-9))[:, :, None] * np.eye(n), jtr)
         trial = q + step
-        r_t = _key_residuals(trial, lengths, *args)
-        cost_t = (r_t ** 2).sum(-1)
+        with np.errstate(over="ignore", invalid="ignore"):    # a wild trial step is rejected
+            r_t = _key_residuals(trial, lengths, *args)
+            cost_t = np.nan_to_num((r_t ** 2).sum(-1), nan=np.inf)
         better = cost_t < cost
         q = np.where(better[:, None], trial, q)
         r = np.where(better[:, None], r_t, r)

@@ -8,10 +8,11 @@
    left/right-mirrored copy is added.
 2. Model selection by leave-subjects-out: the CMU subjects are dealt into :data:`FOLDS`
    folds; each candidate is fitted on the other folds and scored on the held-out one by
-   (a) the mean ``-log p`` of the held-out poses, and (b) the share of depth flags the
-   prior proposes right (:mod:`.propose`) for held-out poses seen from random views, on links
-   leaving the image plane by more than 10 degrees.  The candidate with the best (b) (ties:
-   (a)) is refitted on everything and written.
+   (a) the mean ``-log p`` of the held-out poses, (b) the share of depth flags the prior
+   proposes right (:mod:`.propose`) for held-out poses seen from random views, on links
+   leaving the image plane by more than 10 degrees, and (c) the PA-MPJPE of the MAP lift
+   (:mod:`engine.keypose_map`) of held-out poses clicked with 2 px of noise (:func:`map_error`).
+   The candidate with the best (c) (ties: (b)) is refitted on everything and written.
 3. The figures go into the file's ``info`` and are printed (for BENCHMARKS.md).
 
 Never pointed at ../shared/data/mocap: those are the evaluation clips.
@@ -28,7 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .. import EngineError
-from ..skeleton import L, bone_lengths, default_limb_lengths
+from ..skeleton import L, LINKS as LINKS_, bone_lengths, default_limb_lengths
 from . import bvh, deepmimic, fit
 from .features import directions_of, features, mirrored
 from .model import DEFAULT_PATH, save
@@ -42,7 +43,7 @@ FOLDS = 3
 THIN = 2
 """Every THIN-th frame is used (the files are at about 30 fps: neighbours are near copies)."""
 SEED = 0
-CANDIDATES = ("gaussian", "ppca8", "ppca16", "gmm4", "gmm8")
+CANDIDATES = ("gaussian", "ppca16", "gmm4")
 OUT_OF_PLANE = np.sin(np.radians(10.0))
 
 
@@ -129,6 +130,23 @@ def flag_accuracy(prior, directions, seed: int):
     return float((flags == truth)[out].mean()), float((prob < 0.9).sum(1).mean())
 
 
+def map_error(prior, directions, seed: int, noise_px=2.0, figure_px=160.0):
+    """PA-MPJPE (mm, 1.7 m person) of the MAP lift (:mod:`engine.keypose_map`) of held-out
+    poses seen from random views, clicked with ``noise_px`` of noise on a ``figure_px`` figure,
+    every flag given: the task the prior serves, on data it has not seen."""
+    from ..keypose_map import map_lift
+    from ..lift import forward_kinematics
+    from ..metrics import pa_mpjpe
+    lengths = default_limb_lengths()
+    cam = forward_kinematics(np.zeros(3), random_views(directions, seed), lengths)
+    flags = np.where(cam[:, LINKS_[:, 1], 2] >= cam[:, LINKS_[:, 0], 2], 1, -1)
+    rng = np.random.default_rng([seed, 1])
+    clicks = cam[..., :2] * (figure_px / 1.7) + rng.normal(0.0, noise_px, cam[..., :2].shape)
+    noise = 0.02 * np.ptp(clicks[..., 1], axis=1)
+    joints, *_ = map_lift(clicks, flags, lengths, np.maximum(noise, 0.5), prior)
+    return float(np.mean(pa_mpjpe(joints, cam)))
+
+
 def make(kind: str, x):
     if kind == "gaussian":
         return fit.gaussian(x)
@@ -137,14 +155,14 @@ def make(kind: str, x):
     return fit.gmm(x, int(kind[3:]), seed=SEED)
 
 
-def select(x, dirs, subject, candidates, progress=print, test_poses=600):
+def select(x, dirs, subject, candidates, progress=print, test_poses=600, map_every=6):
     """Leave-subjects-out figures of every candidate: {kind: {"nll", "flags", "doubtful"}}."""
     subjects = np.unique(subject)
     fold_of = {s: i % FOLDS for i, s in enumerate(subjects)}
     fold = np.array([fold_of[s] for s in subject])
     figures = {}
     for kind in candidates:
-        nll, acc, doubt = [], [], []
+        nll, acc, doubt, err = [], [], [], []
         for f in range(FOLDS):
             train, test = fold != f, np.flatnonzero(fold == f)
             prior = make(kind, x[train])
@@ -153,15 +171,21 @@ def select(x, dirs, subject, candidates, progress=print, test_poses=600):
             a, dd = flag_accuracy(prior, dirs[pick], SEED + f)
             acc.append(a)
             doubt.append(dd)
+            err.append(map_error(prior, dirs[pick[::map_every]], SEED + f))
         figures[kind] = {"nll": float(np.mean(nll)), "flags": float(np.mean(acc)),
-                         "doubtful": float(np.mean(doubt))}
+                         "doubtful": float(np.mean(doubt)), "map_mm": float(np.mean(err))}
         progress(f"{kind}: held-out -log p {figures[kind]['nll']:.2f}, flags right "
-                 f"{figures[kind]['flags']:.3f}, doubtful per pose {figures[kind]['doubtful']:.1f}")
+                 f"{figures[kind]['flags']:.3f}, doubtful per pose {figures[kind]['doubtful']:.1f}, "
+                 f"MAP lift PA-MPJPE {figures[kind]['map_mm']:.1f} mm")
     return figures
 
 
-def build(data=DATA, out=DEFAULT_PATH, candidates=CANDIDATES, progress=print):
-    """Read, select, fit and write the prior; returns the written path."""
+def build(data=DATA, out=DEFAULT_PATH, candidates=CANDIDATES, progress=print, save_all=None):
+    """Read, select, fit and write the prior; returns the written path.
+
+    ``save_all``: a folder to write every candidate fitted to all the data as
+    ``pose_prior_<kind>.npz`` too (for the bench's ablation; not committed).
+    """
     t0 = time.perf_counter()
     data = Path(data)
     if not data.is_dir():
@@ -172,7 +196,15 @@ def build(data=DATA, out=DEFAULT_PATH, candidates=CANDIDATES, progress=print):
     dirs = directions_of(both)
     x = features(dirs)
     figures = select(x, dirs, subject, candidates, progress)
-    best = max(candidates, key=lambda k: (round(figures[k]["flags"], 3), -figures[k]["nll"]))
+    best = min(candidates, key=lambda k: (round(figures[k]["map_mm"], 1), -figures[k]["flags"]))
+    if save_all is not None:
+        Path(save_all).mkdir(parents=True, exist_ok=True)
+        for kind in candidates:
+            other = make(kind, x)
+            other.length_log_ratio = np.array([log_ratio.mean(0), log_ratio.min(0), log_ratio.max(0)])
+            other.length_log_std = np.maximum(log_ratio.std(0), 0.02)
+            other.info = {"chosen": kind, "selection": figures}
+            save(other, Path(save_all) / f"pose_prior_{kind}.npz")
     prior = make(best, x)
     prior.length_log_ratio = np.array([log_ratio.mean(0), log_ratio.min(0), log_ratio.max(0)])
     prior.length_log_std = np.maximum(log_ratio.std(0), 0.02)
@@ -192,12 +224,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(DEFAULT_PATH))
     p.add_argument("--candidates", default=",".join(CANDIDATES),
                    help=f"comma-separated models to compare (default {','.join(CANDIDATES)})")
+    p.add_argument("--save-all", help="also write every candidate, fitted to all the data, into this folder")
     args = p.parse_args(argv)
     if "mocap" in Path(args.data).resolve().parts:
         print("error: the mocap folder holds the evaluation clips; never fit the prior to it", file=sys.stderr)
         return 2
     try:
-        build(args.data, args.out, tuple(args.candidates.split(",")))
+        build(args.data, args.out, tuple(args.candidates.split(",")), save_all=args.save_all)
     except EngineError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

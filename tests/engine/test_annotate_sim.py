@@ -159,3 +159,41 @@ def test_the_file_round_trips_and_the_command_writes_it(truth, tmp_path):
                           "--frames", "3,999", "--out", str(tmp_path / "x.json")],
                          cwd=ROOT_DIR, capture_output=True, text=True)
     assert run.returncode == 2 and "frame 999" in run.stderr and not (tmp_path / "x.json").exists()
+
+
+def test_bias_is_fixed_per_run_and_scales_with_the_figure(truth):
+    plain = S.simulate(truth, [5, 9], seed=3)
+    biased = S.simulate(truth, [5, 9], seed=3, bias=0.02)
+    shift = biased.joints - plain.joints                     # the noise is the same draw
+    tall = np.ptp(truth["joints_2d"][[5, 9]][..., 1], axis=1)
+    np.testing.assert_allclose(shift[0] / tall[0], shift[1] / tall[1], atol=1e-9)
+    np.testing.assert_allclose(shift[0] / tall[0], S.joint_bias(3, 0.02), atol=1e-9)
+    assert not np.allclose(S.joint_bias(3, 0.02), S.joint_bias(4, 0.02))
+
+
+def test_doubtful_mode_sets_only_doubtful_flags_and_records_the_proposed(truth, tmp_path):
+    from keypose.engine.prior import model, propose
+    frames = [5, 9, 40]
+    full = S.simulate(truth, frames, seed=1)
+    ann = S.simulate(truth, frames, seed=1, flags="doubtful")
+    np.testing.assert_array_equal(ann.joints, full.joints)
+    noise = 0.02 * np.ptp(ann.joints[..., 1], axis=1)
+    _, prob = propose.propose_from_clicks(model.load(), ann.joints, default_limb_lengths(), noise)
+    for k, f in enumerate(ann.frames):
+        names = set(ann.proposed[int(f)])
+        doubtful = prob[k] < propose.DOUBTFUL
+        assert names == {n for i, n in enumerate(LINK_INDEX) if not doubtful[i]}
+        assert (ann.depth[k][doubtful] == full.depth[k][doubtful]).all()   # the person's own
+    A.save(ann, tmp_path / "a.json")
+    back = A.load(tmp_path / "a.json")
+    assert back.proposed == ann.proposed
+    doc = json.loads((tmp_path / "a.json").read_text())
+    for row in doc["keyframes"]:
+        del row["proposed"]                                   # an older file: every flag set
+    (tmp_path / "b.json").write_text(json.dumps(doc))
+    assert A.load(tmp_path / "b.json").proposed == {}
+
+
+def test_unknown_flags_mode_is_an_error(truth):
+    with pytest.raises(EngineError, match="doubtful"):
+        S.simulate(truth, [5], flags="some")

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from engine import EngineError
-from engine.lift import forward_kinematics
-from engine.prior import bvh, model
-from engine.prior.features import D, directions_of, features, mirrored
-from engine.prior.propose import propose_flags
-from engine.skeleton import JOINT_INDEX, L, LINK_INDEX, default_limb_lengths
+from keypose.engine import EngineError
+from keypose.engine.lift import forward_kinematics
+from keypose.engine.prior import bvh, model
+from keypose.engine.prior.features import D, directions_of, features, mirrored
+from keypose.engine.prior.propose import propose_flags
+from keypose.engine.skeleton import JOINT_INDEX, L, LINK_INDEX, default_limb_lengths
 
 ROOT = Path(__file__).resolve().parents[2]
 
