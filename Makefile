@@ -7,7 +7,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv browser test test-engine demo bench scene extension clean
+.PHONY: venv browser test test-engine demo bench scene extension clean prior test-prior
 
 venv: $(STAMP)
 
@@ -35,6 +35,15 @@ demo: $(STAMP)
 
 scene: $(STAMP)
 	$(PY) -m scenes.build --bvh scenes/motion/cmu_002_07.bvh --out $(SCENE) --frames 0:300
+
+# The pose prior (engine/data/pose_prior.npz, committed) from ../shared/data/prior; single-threaded
+# BLAS so that a rebuild gives the same bytes.
+prior: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m engine.prior.build
+
+# Rebuilds the prior from ../shared/data/prior and checks it is byte for byte the committed one.
+test-prior: $(STAMP)
+	$(PY) -m pytest -q -m slow tests/engine/test_prior.py
 
 bench: $(STAMP)
 	$(PY) -m bench.run

@@ -94,7 +94,7 @@ def propagated_clicks(truth_2d, ann, keysets):
     return x
 
 
-def from_run(run_dir, truth_path, lengths_list, seed=0):
+def from_run(run_dir, truth_path, lengths_list, seed=0, lift="taylor"):
     """Re-run the 3D stage on a batch run's own inputs (its transfer 2D, keyframes, annotations)
     and on controlled substitutes, to see which input limits the refinement: the truth's 2D
     with independent noise, and a perfect transfer that carries the keyframes' click errors."""
@@ -131,7 +131,7 @@ def from_run(run_dir, truth_path, lengths_list, seed=0):
         for lengths in lengths_list:
             choice = truth_lengths if lengths == "truth" else lengths
             for solver in ("none", "paper", "lsq"):
-                res = reconstruct(xx, cc, ks, ann, solver=solver, fps=fps, lengths=choice)
+                res = reconstruct(xx, cc, ks, ann, solver=solver, fps=fps, lift=lift, lengths=choice)
                 pa = line(f"{label}/{lengths}/{solver}", res, cam)
                 if solver != "none":
                     pa0 = evaluate(res, cam, "initial_joints_3d")[0]
@@ -144,6 +144,8 @@ def main(argv=None):
     ap.add_argument("--truth", default=str(ROOT_DIR / "out/scenes/cmu_002_07_300/truth.npz"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--lift", default="taylor", choices=["taylor", "map"],
+                    help="key poses: Taylor's rule or the MAP lift under the pose prior (engine.reconstruct)")
     ap.add_argument("--lengths", nargs="+", default=["footage", "table", "truth"],
                     choices=["footage", "table", "truth"],
                     help="limb lengths of the noisy cases (engine.reconstruct lengths=; 'truth' = the "
@@ -152,7 +154,7 @@ def main(argv=None):
                                    "re-run the 3D stage on its transfer 2D (with --truth its scene's truth.npz)")
     args = ap.parse_args(argv)
     if args.run:
-        return from_run(args.run, args.truth, args.lengths, args.seed)
+        return from_run(args.run, args.truth, args.lengths, args.seed, args.lift)
     truth = dict(np.load(args.truth))
     fps = float(truth["fps"])
     x2 = truth["joints_2d"]
@@ -198,7 +200,7 @@ def main(argv=None):
         choice = truth_lengths if lengths == "truth" else lengths
         for solver in ("none", "paper", "lsq"):
             t0 = time.perf_counter()
-            res = reconstruct(noisy, conf, ks, ann, solver=solver, fps=fps, lengths=choice)
+            res = reconstruct(noisy, conf, ks, ann, solver=solver, fps=fps, lift=args.lift, lengths=choice)
             pa = line(f"noisy/{lengths}/{solver}", res, cam, time.perf_counter() - t0)
             if lengths == args.lengths[0]:
                 clean[solver] = pa
@@ -209,7 +211,7 @@ def main(argv=None):
     corrupt[bad] = rng.uniform([0, 0], [truth["width"], truth["height"]], size=(len(bad), J, 2))
     for solver in ("paper", "lsq"):
         t0 = time.perf_counter()
-        res = reconstruct(corrupt, conf, ks, ann, solver=solver, fps=fps, lengths=args.lengths[0])
+        res = reconstruct(corrupt, conf, ks, ann, solver=solver, fps=fps, lift=args.lift, lengths=args.lengths[0])
         pa = line(f"outliers10%/{args.lengths[0]}/{solver}", res, cam, time.perf_counter() - t0)
         caught = res["outlier"][bad].mean() * 100
         false = res["outlier"][np.setdiff1d(np.arange(n), bad)].mean() * 100
@@ -220,7 +222,7 @@ def main(argv=None):
     gap_conf = conf.copy()
     g0 = n // 2
     gap_conf[g0:g0 + int(fps)] = 0.0
-    res = reconstruct(noisy, gap_conf, ks, ann, solver="lsq", fps=fps, lengths=args.lengths[0])
+    res = reconstruct(noisy, gap_conf, ks, ann, solver="lsq", fps=fps, lift=args.lift, lengths=args.lengths[0])
     line("gap1s/lsq", res, cam)
     sl = slice(g0, g0 + int(fps))
     print(f"{'':22s} in the gap: PA {np.nanmean(metrics.pa_mpjpe(res['joints_3d'][sl], cam[sl])):.1f} mm, "
@@ -250,7 +252,7 @@ def main(argv=None):
     import os
     for solver in ("paper", "lsq"):
         t0, c0 = time.perf_counter(), time.process_time()
-        reconstruct(loop, np.ones((len(loop), J)), ks6, ann6, solver=solver, fps=fps, lengths=args.lengths[0])
+        reconstruct(loop, np.ones((len(loop), J)), ks6, ann6, solver=solver, fps=fps, lift=args.lift, lengths=args.lengths[0])
         print(f"speed/{solver}: {len(loop)} frames in {time.perf_counter() - t0:.2f} s wall, "
               f"{time.process_time() - c0:.2f} s CPU (lift + interpolation + refinement + link rotations; "
               f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")

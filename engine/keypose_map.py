@@ -35,7 +35,7 @@ FLAG_WEIGHT = 30.0
 NORM_WEIGHT = 10.0
 CONTRADICTION = np.log(99.0)
 """A given flag whose flip the prior finds 99 times likelier is reported as "check this"."""
-ITERATIONS = 30
+ITERATIONS = 12
 TOLERANCE = 1e-5
 """Relative decrease of a keyframe's cost below which its LM iterations stop."""
 ROUNDS = 1
@@ -62,14 +62,14 @@ def _unit(v):
     return v / np.maximum(n, 1e-12), n[..., 0]
 
 
-def _key_residuals(q, lengths, x, sigma, flags, prior, prior_w):
+def _key_residuals(q, lengths, x, sigma, flags, prior, prior_w, flag_w=FLAG_WEIGHT):
     """Rows of every keyframe, (..., K, PER_KEY) -> (..., K, R); leading dims batch trials."""
     log_s, c, v = q[..., 0], q[..., 1:3], q[..., 3:].reshape(q.shape[:-1] + (L, 3))
     dirs, norm = _unit(v)
     rel = _joints(dirs, lengths)                                            # pelvis at 0
     proj = (np.exp(log_s)[..., None, None] * rel[..., :2] + c[..., None, :] - x) / sigma[:, None, None]
     parts = [proj.reshape(proj.shape[:-2] + (2 * J,)),
-             FLAG_WEIGHT * np.maximum(0.0, -flags * dirs[..., 2]),
+             flag_w * np.maximum(0.0, -flags * dirs[..., 2]),
              NORM_WEIGHT * (norm - 1.0)]
     if prior is not None:
         parts.append(np.sqrt(prior_w) * prior_residual(prior, dirs))
@@ -139,7 +139,7 @@ def _solve_lengths(g, q, base, args, g_std):
 
 
 def map_lift(joints_2d, depth, lengths, noise_px, prior: PosePrior = None, prior_weight=1.0,
-             frames=None, iterations=ITERATIONS):
+             frames=None, iterations=ITERATIONS, flag_weight=FLAG_WEIGHT):
     """The MAP key poses of all keyframes together (module docstring).
 
     Parameters
@@ -158,6 +158,8 @@ def map_lift(joints_2d, depth, lengths, noise_px, prior: PosePrior = None, prior
         Multiplies the prior's ``-log p``.
     frames : array_like of shape (K,), optional
         Video frames, for error messages and the "check this" list.
+    flag_weight : float
+        Weight of the flags' hinge (:data:`FLAG_WEIGHT`); 0 treats the flags as a start only.
     iterations : int
         Levenberg-Marquardt iterations per round (:data:`ROUNDS` rounds, lengths between).
 
@@ -191,7 +193,7 @@ def map_lift(joints_2d, depth, lengths, noise_px, prior: PosePrior = None, prior
     q = np.concatenate([np.log(s0)[:, None], x[:, ROOT],
                         link_directions(joints0).reshape(k, -1)], axis=1)
     g = np.zeros(G)
-    args = (x, sigma, flags.astype(np.float64), prior, float(prior_weight))
+    args = (x, sigma, flags.astype(np.float64), prior, float(prior_weight), float(flag_weight))
     for _ in range(ROUNDS):
         q, _ = _solve_keys(q, base * np.exp(g[_GROUP]), args, iterations)
         g = _solve_lengths(g, q, base, args, g_std)

@@ -89,9 +89,11 @@ DOUBTFUL = 0.9
 """A proposed flag below this probability is left for the person to set."""
 
 
-def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=None):
+def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=None, refine=True):
     """Proposed flags of clicked keyframes: depth magnitudes from the Bayesian Taylor lift
-    (:func:`engine.lift.lift`, which the flags do not change), signs from the prior.
+    (:func:`engine.lift.lift`, which the flags do not change), signs from the prior; with
+    ``refine``, the magnitudes again from the MAP lift of those flags without holding them
+    (:func:`engine.keypose_map.map_lift`, ``flag_weight=0``), and the signs proposed anew.
 
     Parameters
     ----------
@@ -103,13 +105,22 @@ def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=No
         Click noise (> 0 for the Bayesian depths).
     given : ndarray of shape (K, L), optional
         Flags already set (0 = not set).
+    refine : bool
 
     Returns
     -------
     flags : ndarray of shape (K, L), int8
     probability : ndarray of shape (K, L)
     """
+    from ..keypose_map import map_lift
     from ..lift import lift, link_directions
     x = np.asarray(joints_2d, np.float64)
     joints, _ = lift(x, np.ones((len(x), L), np.int8), lengths, noise_px=noise_px)
-    return propose_flags(prior, link_directions(joints), given)
+    flags, prob = propose_flags(prior, link_directions(joints), given)
+    if refine:
+        # The Bayesian depths are each link's alone; the MAP pose under the prior (the flags
+        # only a start, not a constraint) gives depths that agree with each other.
+        start = np.where(given != 0, given, flags) if given is not None else flags
+        joints, *_ = map_lift(x, start, lengths, np.maximum(noise_px, 0.1), prior, flag_weight=0.0)
+        flags, prob = propose_flags(prior, link_directions(joints), given)
+    return flags, prob

@@ -171,7 +171,10 @@ DATA = next((p / "shared" / "data" / "prior" for p in ROOT.parents
 
 @pytest.mark.slow
 @pytest.mark.skipif(DATA is None, reason="../shared/data/prior is not here")
-def test_rebuilding_the_prior_gives_the_committed_file(tmp_path):
+def test_rebuilding_the_prior_gives_the_committed_file(tmp_path, request):
+    # Minutes of fitting: run by `make test-prior` (-m slow), not by every `make test`.
+    if "slow" not in (request.config.getoption("-m") or ""):
+        pytest.skip("rebuilds the prior (minutes): make test-prior")
     out = tmp_path / "prior.npz"
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     subprocess.run([sys.executable, "-m", "engine.prior.build", "--data", str(DATA), "--out", str(out)],
