@@ -497,8 +497,9 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     if "lift_warning" in arrays:
         log(f"warning: {arrays['lift_warning']}")
     if len(arrays.get("check_flags", ())):
-        log("check these depth flags (the pose prior strongly disagrees; yours were kept): "
-            + ", ".join(str(c) for c in arrays["check_flags"]))
+        checks = ", ".join(f"frame {int(str(c).split()[0]) + start} {str(c).split()[1]}" for c in arrays["check_flags"])
+        log(f"check these depth flags (the pose prior strongly disagrees; yours were kept): {checks}")
+        outcome.headline["check these depth flags"] = checks
     arrays.setdefault("joints_2d", joints_2d)
     arrays.setdefault("confidence", confidence)
     arrays.setdefault("annotated_frames", np.asarray(ann_local.frames, np.int64))
@@ -609,6 +610,8 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline = {"video": str(settings.video), "frames": f"{h.get('frames')} (from video frame {source.start})",
                 "keyframes annotated": f"{h.get('keyframes')} (upper {h.get('keyframes_upper')}, lower "
                                        f"{h.get('keyframes_lower')}), {100 * h.get('annotated_share', 0):.2f}% of frames"}
+    if "check these depth flags" in h:      # the person's flags that the pose prior doubts
+        headline["check these depth flags"] = h["check these depth flags"]
     if "pa_mpjpe_mm" in h:
         headline["PA-MPJPE"] = f"{h['pa_mpjpe_mm']:.1f} mm"
     if "pa_mpjpe_interpolation_mm" in h:

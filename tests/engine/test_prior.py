@@ -124,7 +124,7 @@ def test_residual_is_the_cost_and_its_jacobian_matches_differences(prior):
 
 def test_proposed_flags_keep_given_ones_and_find_the_knees(prior):
     j = _standing()
-    rot = Rotation.from_euler("y", 70, degrees=True)      # seen from the side: legs leave the plane
+    rot = Rotation.from_euler("y", 30, degrees=True)      # thighs and shins 20+ degrees out of the plane
     cam = rot.apply(j) * np.array([1.0, -1.0, -1.0])       # y down, z away
     d = directions_of(cam)
     truth = np.where(d[:, 2] >= 0, 1, -1)
