@@ -51,9 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="choose one keyframe set for both body parts together: fewer frames to annotate, "
                         "fewer key poses (a less accurate 3D on short clips; BENCHMARKS.md)")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
-    p.add_argument("--lift", default="taylor", choices=("taylor", "map"),
-                   help="key poses by Taylor's rule (the paper's) or all together as one MAP problem "
-                        "under the pose prior (engine.keypose_map)")
+    p.add_argument("--lift", default="map", choices=("taylor", "map"),
+                   help="key poses all together as one MAP problem under the pose prior (default) or by "
+                        "Taylor's rule alone (taylor, the paper's; engine.keypose_map)")
     p.add_argument("--annotator-noise", type=float, default=2.0,
                    help="simulated annotator: click noise in px at 640x360 (default 2)")
     p.add_argument("--annotator-bias", type=float, default=0.0,

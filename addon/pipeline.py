@@ -84,7 +84,7 @@ class Settings:
     beta: Optional[float] = None
     shared_keyframes: bool = False
     solver: str = "lsq"
-    lift: str = "taylor"
+    lift: str = "map"
     sim_sigma: float = 2.0
     sim_bias: float = 0.0
     sim_flags: str = "all"

@@ -13,7 +13,7 @@ lifted alone (no transfer, no refinement).  PA-MPJPE (mm) of the key poses for:
 * the in-plane floor: the truth's depths with the clicked x, y (what no depth prior can beat);
 * proposed flags: the share right on links leaving the image plane by > 10 degrees, the
   doubtful ones (p < 0.9) per keyframe, and the MAP lift when the person sets only those;
-* no harm: on the keyframes where the prior-free MAP is within 30 mm, the error without and
+* no harm: on the keyframes where the prior-free Bayesian Taylor is within 30 mm, the error without and
   with the prior;
 * a harder annotator: 4 px and per-joint offsets of 2% of the height;
 * seconds of the MAP lift.
@@ -83,12 +83,13 @@ def run(scene=None, every: int = 7) -> dict:
     floor = np.concatenate([x / s, (cam[..., 2:] - cam[:, 8:9, 2:])], axis=-1)
     fig["floor: truth depths, clicked x, y (mm)"] = _pa(floor, cam)
 
-    # No harm: keyframes the prior-free MAP already gets within 30 mm.
-    err_free = _per_frame(free, cam)
+    # No harm: keyframes the prior-free lift (Bayesian Taylor, uniform directions) gets within 30 mm.
+    bayes = lift(x, ann.depth, lengths, noise_px=noise)[0]
+    err_free = _per_frame(bayes, cam)
     good = err_free <= 30.0
-    fig["no harm: keyframes within 30 mm without prior"] = int(good.sum())
+    fig["no harm: keyframes Bayesian Taylor gets within 30 mm"] = int(good.sum())
     if good.any():
-        fig["no harm: their error without / with prior (mm)"] = (
+        fig["no harm: their error Bayesian Taylor / MAP with prior (mm)"] = (
             f"{err_free[good].mean():.1f} / {_per_frame(with_prior, cam)[good].mean():.1f}")
 
     # Proposed flags.
