@@ -92,6 +92,14 @@ def run(scene=None, every: int = 7) -> dict:
         fig["no harm: their error Bayesian Taylor / MAP with prior (mm)"] = (
             f"{err_free[good].mean():.1f} / {_per_frame(with_prior, cam)[good].mean():.1f}")
 
+    order = np.argsort(err_free)[: max(1, len(err_free) // 3)]
+    fig["no harm: best third by Bayesian Taylor, its error / MAP with prior (mm)"] = (
+        f"{err_free[order].mean():.1f} / {_per_frame(with_prior, cam)[order].mean():.1f}")
+    eann, ex, enoise = _clicks(truth, frames, sigma_px=0.0)
+    fig["exact clicks: Taylor / MAP with prior at the assumed click noise (mm)"] = (
+        f"{_pa(lift(ex, eann.depth, lengths)[0], cam):.1f} / "
+        f"{_pa(map_lift(ex, eann.depth, lengths, enoise, prior)[0], cam):.1f}")
+
     # Proposed flags.
     dz = cam[:, LINKS[:, 1], 2] - cam[:, LINKS[:, 0], 2]
     length3 = np.linalg.norm(cam[:, LINKS[:, 1]] - cam[:, LINKS[:, 0]], axis=-1)

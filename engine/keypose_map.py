@@ -14,9 +14,14 @@ its norm at 1).  Residuals, each the square root of a negative log density:
 * the lengths' log-ratios over their spread, and a gauge (their mean is 0: the scale ``s``
   absorbs the person's overall size).
 
-Solved by ``scipy.optimize.least_squares`` (trf) with the block-sparse Jacobian declared
-(``jac_sparsity``: a keyframe's rows depend on its own 45 unknowns and the 8 lengths), from
-Taylor's rule (:func:`engine.lift.lift`, Bayesian with the click noise) as the start.
+The Jacobian is block-arrow sparse: a keyframe's rows depend on its own 45 unknowns and the 8
+lengths.  So the key poses are solved with the lengths fixed by Levenberg-Marquardt batched
+over all keyframes (forward-difference Jacobians and 45 x 45 solves, vectorised), the lengths
+then by ``scipy.optimize.least_squares`` with the poses fixed, and the poses again
+(:data:`ROUNDS`); the start is Taylor's rule (:func:`engine.lift.lift`, Bayesian with the
+click noise).  ``least_squares`` with ``jac_sparsity`` on the whole problem was tried first:
+its sparse trust-region solver (lsmr) took 15-25 s for 43 keyframes, the batched LM 1.3 s
+CPU for a better optimum.
 Without a prior (``prior=None``) the same problem is solved with the flags and lengths only.
 """
 from __future__ import annotations
@@ -27,7 +32,6 @@ from scipy.optimize import least_squares
 from . import EngineError
 from .lift import check_lengths, lift, link_directions
 from .prior.model import PosePrior, residual as prior_residual
-from .prior.features import D
 from .skeleton import J, L, LINK_NAMES, LINKS, ROOT, SYMMETRIC_LINKS, symmetrise_lengths
 
 FLAG_WEIGHT = 30.0
