@@ -287,10 +287,13 @@ def test_batch_headline_figures(e2e):
 
 def test_refinement_improves_on_the_keyframe_interpolation(e2e):
     """Refinement helps: PA-MPJPE under that of the smooth key-pose interpolation alone
-    (`initial_joints_3d`, the result's own).  This scene measured 0.92 of it; `make bench`
-    0.86-0.90 on the bench clips (BENCHMARKS.md, "What limits the refinement")."""
+    (`initial_joints_3d`, the result's own).  With Taylor's lift this scene measured 0.92 of it,
+    `make bench` 0.86-0.90 on the bench clips (BENCHMARKS.md, "What limits the refinement").
+    With the MAP lift (the batch's default since issue 12) the interpolation itself is better
+    (this scene: 58.3 mm, 57.3 refined: 0.98), so the refinement has less to add; it must
+    still not make the key-pose interpolation worse."""
     refined, interpolated, _ = _pa(e2e)
-    assert refined < 0.97 * interpolated, (refined, interpolated)
+    assert refined < interpolated, (refined, interpolated)
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
