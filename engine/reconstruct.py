@@ -181,7 +181,10 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         ``root (N, 3)``, ``scale (N,)``, ``status (N,)``, ``keyframes_upper``,
         ``keyframes_lower``, ``assign_upper``, ``assign_lower``, ``limb_lengths (L,)``,
         ``fps`` (if given), plus ``initial_joints_3d (N, J, 3)`` (the smooth estimate before
-        refinement), ``outlier (N, J)`` (2D joints rejected) and ``principal_point (2,)``.
+        refinement), ``outlier (N, J)`` (2D joints rejected) and ``principal_point (2,)``;
+        with ``lift="map"`` also ``lift_method`` ("map", or "taylor" after a fallback),
+        ``check_flags`` ("frame link" of the person's flags the prior strongly doubts) and
+        ``lift_warning`` (why it fell back), and ``limb_lengths`` are the person's as solved.
 
     Raises
     ------

@@ -218,3 +218,26 @@ def test_exact_perspective_2d_is_not_rejected_as_outliers(small_scene):
     ann = annotate_sim.simulate(truth, ks.frames)
     res = reconstruct(x2, np.ones((len(x2), J)), {"upper": ks, "lower": ks}, ann, fps=fps)
     assert res["outlier"].mean() < 0.02, res["outlier"].mean()
+
+
+def test_map_lift_option_reconstructs_exact_data_and_reports_itself():
+    truth, x2, ks, ann = scene(n=60, step=10)
+    res = reconstruct(x2, np.ones((60, J)), ks, ann, solver="none", fps=FPS, lengths="table", lift="map",
+                      click_noise=0.0)
+    validate(res)
+    assert str(res["lift_method"]) == "map" and res["check_flags"].ndim == 1   # random motion: some doubted
+    keys = ks["upper"].frames
+    # Clicks declared exact (click_noise 0): the reprojection rules, the prior only breaks ties.
+    assert np.linalg.norm(rel(res["joints_3d"])[keys] - rel(truth)[keys], axis=-1).mean() < 0.03
+    with pytest.raises(EngineError, match="unknown lift"):
+        reconstruct(x2, np.ones((60, J)), ks, ann, lift="magic")
+
+
+def test_map_lift_with_a_missing_prior_falls_back_to_taylor(tmp_path):
+    truth, x2, ks, ann = scene(n=60, step=10)
+    with pytest.warns(RuntimeWarning, match="nowhere.npz"):
+        res = reconstruct(x2, np.ones((60, J)), ks, ann, solver="none", fps=FPS, lift="map",
+                          prior=tmp_path / "nowhere.npz")
+    taylor = reconstruct(x2, np.ones((60, J)), ks, ann, solver="none", fps=FPS)
+    assert str(res["lift_method"]) == "taylor" and "nowhere.npz" in str(res["lift_warning"])
+    np.testing.assert_allclose(res["joints_3d"], taylor["joints_3d"])
