@@ -56,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="select (default): the frames already annotated are keyframes and the selection adds "
                         "only those still needed; annotated: exactly the annotated frames")
     p.add_argument("--solver", default="lsq", help="refinement solver of engine.reconstruct (default lsq)")
+    p.add_argument("--lift", default="map", choices=("taylor", "map"),
+                   help="key poses all together as one MAP problem under the pose prior (default) or by "
+                        "Taylor's rule alone (taylor, the paper's; engine.keypose_map)")
+    p.add_argument("--annotator-noise", type=float, default=2.0,
+                   help="simulated annotator: click noise in px at 640x360 (default 2)")
+    p.add_argument("--annotator-bias", type=float, default=0.0,
+                   help="simulated annotator: per-joint offsets, share of the figure's height (e.g. 0.02)")
+    p.add_argument("--annotator-flags", default="all", choices=("all", "doubtful"),
+                   help="simulated annotator: set every depth flag, or only those the pose prior doubts")
     p.add_argument("--reference-camera", help="JSON of K, R, t (main camera -> reference camera), a scene's "
                                               "truth.npz, or a .blend with a camera named 'Reference'")
     p.add_argument("--reference-video", help="reference view (video or PNG folder) shown beside the renders")
@@ -82,7 +91,8 @@ def settings_from_args(args):
         truth=args.simulate_annotator, frames=runner.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
         render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d,
-        keyframes=args.keyframes, phase=args.phase)
+        keyframes=args.keyframes, phase=args.phase, lift=args.lift, sim_sigma=args.annotator_noise,
+        sim_bias=args.annotator_bias, sim_flags=args.annotator_flags)
 
 
 VERIFY_TILES = 24

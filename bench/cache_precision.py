@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.distance import PARTS, smooth
-from engine.keyframes import choose_beta, pool_keyframes, scaled_T, select_keyframes
+from keypose.engine.distance import PARTS, smooth
+from keypose.engine.keyframes import choose_beta, pool_keyframes, scaled_T, select_keyframes
 
 
 def selection(C: dict, valid, fps: float, alpha: float) -> dict:

@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
+if str(ROOT) not in sys.path:  # run as a script: load the repository as the package keypose (bench/__init__)
     sys.path.insert(0, str(ROOT))
 
-from engine.metrics import pck  # noqa: E402
-from engine.skeleton import JOINT_NAMES  # noqa: E402
+from keypose.engine.metrics import pck  # noqa: E402
+from keypose.engine.skeleton import JOINT_NAMES  # noqa: E402
 
 # ../shared beside the repository (a worktree sits one level deeper)
 VIDEO = next((p / "shared" / "data" / "real" / "clean_and_jerk.mp4" for p in (ROOT.parent, ROOT.parent.parent)

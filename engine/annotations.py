@@ -14,8 +14,9 @@ Format ``keypose-annotations``, version 1, JSON::
         {"frame": 12,                          # 0-based frame index
          "parts": ["upper", "lower"],          # which keyframe sets chose it
          "joints": {"head": [x, y], "neck": [x, y], ...},  # null or absent = not marked
-         "depth": {"neck-head": "toward", "r_elbow-r_wrist": "away", ...}}
-      ]
+         "depth": {"neck-head": "toward", "r_elbow-r_wrist": "away", ...},
+         "proposed": ["neck-head", ...]}      # optional: flags the pose prior proposed and
+      ]                                       # the person left; absent = every flag set
     }
 
 Pixels are (x, y) from the top-left.  A link's ``depth`` says where its child end lies
@@ -64,6 +65,9 @@ class Annotations:
         ``{"frame": int, "head": (x, y), "l_foot": (x, y), "r_foot": (x, y)}``.
     image_size : tuple (width, height) or None
     video : str
+    proposed : dict
+        ``{frame: tuple of link names}``: flags proposed by the pose prior and left by the
+        person (:func:`engine.prior.propose.propose_from_clicks`); other flags were set.
     """
     frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     joints: np.ndarray = field(default_factory=lambda: np.zeros((0, J, 2)))
@@ -73,6 +77,7 @@ class Annotations:
     setup: Optional[dict] = None
     image_size: Optional[tuple] = None
     video: str = ""
+    proposed: dict = field(default_factory=dict)
 
     def lengths(self) -> np.ndarray:
         """(L,) limb lengths to use: the annotated ones or the anthropometric table."""
@@ -298,6 +303,13 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
             raise EngineError(f"{source}: keyframe {entry[0]} appears twice")
         seen.add(entry[0])
         parsed.append(entry)
+        proposed = row.get("proposed")
+        if proposed is not None:
+            if not isinstance(proposed, list) or len(proposed) > L or \
+                    any(not isinstance(n, str) or n not in LINK_INDEX for n in proposed):
+                raise EngineError(f"{source}: keyframe {entry[0]}: 'proposed' must list link names; "
+                                  f"links are {list(LINK_NAMES)}")
+            ann.proposed[entry[0]] = tuple(proposed)
     parsed.sort(key=lambda e: e[0])  # one sort, not an insertion per keyframe
     K = len(parsed)
     ann.frames = np.array([e[0] for e in parsed], np.int64).reshape(K)
@@ -354,6 +366,7 @@ def subset(ann: Annotations, first: int, stop: int) -> Annotations:
     out = copy.copy(ann)
     out.frames, out.joints, out.depth = ann.frames[keep].copy(), ann.joints[keep].copy(), ann.depth[keep].copy()
     out.parts = [list(p) for p, k in zip(ann.parts, keep) if k]
+    out.proposed = {f: v for f, v in ann.proposed.items() if first <= f < stop}
     return out
 
 
@@ -366,6 +379,8 @@ def to_dict(ann: Annotations) -> dict:
         depth = {name: _DEPTH_NAMES[int(ann.depth[k, i])]
                  for i, name in enumerate(LINK_NAMES) if ann.depth[k, i] != 0}
         keyframes.append({"frame": int(frame), "parts": list(ann.parts[k]), "joints": joints, "depth": depth})
+        if int(frame) in ann.proposed:
+            keyframes[-1]["proposed"] = list(ann.proposed[int(frame)])
     setup = None
     if ann.setup is not None:
         setup = {"frame": int(ann.setup["frame"]),

@@ -31,6 +31,7 @@ from .results import STATUS_NAMES, validate
 from .skeleton import J, JOINT_NAMES, LINKS, ROOT, default_limb_lengths
 
 SOLVERS = ("lsq", "paper", "none")
+LIFTS = ("taylor", "map")
 LENGTHS = ("annotation", "table", "footage")
 CLICK_NOISE = 0.02
 """Assumed click noise on keyframes (standard deviation per coordinate) as a fraction of the
@@ -58,7 +59,7 @@ def _check_inputs(joints_2d, confidence):
     return x2, conf
 
 
-def _key_poses(annotations, keyframes, n, lengths, centre, click_noise):
+def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, method="taylor", prior=None):
     """Lift the annotated frames used by either keyframe set; errors name frame and joint."""
     ann_frames = np.asarray(annotations.frames, dtype=np.int64)
     used = []
@@ -78,8 +79,11 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise):
     depth = np.asarray(annotations.depth)[rows]
     figure = np.ptp(x[..., 1], axis=1) if len(x) else np.zeros(0)   # head-to-foot extent, px
     noise = float(click_noise) * np.nan_to_num(figure)
+    if method == "map":
+        from .keypose_lift import lift_map
+        return (frames,) + lift_map(x, depth, lengths, noise, frames, prior)
     joints_3d, s = lift(x, depth, lengths, frames=frames, noise_px=noise)
-    return frames, joints_3d, s
+    return frames, joints_3d, s, lengths, {}
 
 
 def _lengths(choice, annotations, x2, conf, fps):
@@ -113,7 +117,7 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                click_noise=CLICK_NOISE, lengths=None, progress=None) -> dict:
+                click_noise=CLICK_NOISE, lengths=None, progress=None, lift="taylor", prior=None) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -144,6 +148,13 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         (BENCHMARKS.md, "Limb lengths").
     progress : callable, optional
         ``progress(done, total, label)``; returning False cancels (:class:`engine.Cancelled`).
+    lift : {"taylor", "map"}
+        Key poses by Taylor's rule (Bayesian with ``click_noise``; the paper's method), or all
+        together as one MAP problem under the pose prior (:mod:`engine.keypose_map`; the
+        person's limb lengths are then solved too).  A prior that cannot be loaded falls back
+        to Taylor's rule with a warning (``lift_warning`` in the result).
+    prior : path-like or engine.prior.model.PosePrior, optional
+        The prior of ``lift="map"``; default the committed ``engine/data/pose_prior.npz``.
 
     Returns
     -------
@@ -153,7 +164,10 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         ``root (N, 3)``, ``scale (N,)``, ``status (N,)``, ``keyframes_upper``,
         ``keyframes_lower``, ``assign_upper``, ``assign_lower``, ``limb_lengths (L,)``,
         ``fps`` (if given), plus ``initial_joints_3d (N, J, 3)`` (the smooth estimate before
-        refinement), ``outlier (N, J)`` (2D joints rejected) and ``principal_point (2,)``.
+        refinement), ``outlier (N, J)`` (2D joints rejected) and ``principal_point (2,)``;
+        with ``lift="map"`` also ``lift_method`` ("map", or "taylor" after a fallback),
+        ``check_flags`` ("frame link" of the person's flags the prior strongly doubts) and
+        ``lift_warning`` (why it fell back), and ``limb_lengths`` are the person's as solved.
 
     Raises
     ------
@@ -170,7 +184,10 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     xc = x2 - centre
 
     report(progress, 0, 100, "3D key poses")
-    key_frames, key_3d, key_s = _key_poses(annotations, keyframes, n, lengths, centre, click_noise)
+    if lift not in LIFTS:
+        raise EngineError(f"unknown lift {lift!r}; choose one of {LIFTS}")
+    key_frames, key_3d, key_s, lengths, lift_info = _key_poses(
+        annotations, keyframes, n, lengths, centre, click_noise, lift, prior)
     report(progress, 5, 100, "interpolating key poses")
     smooth = interpolate(xc, conf, keyframes, key_frames, key_3d, key_s, lengths, T=T)
     report(progress, 15, 100, "interpolating key poses")
@@ -212,6 +229,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         "outlier": outlier,
         "principal_point": centre,
     }
+    result.update(lift_info)
     if fps is not None:
         result["fps"] = np.float64(fps)
     for key in ("joints_3d", "initial_joints_3d", "link_quats", "scale", "root"):

@@ -74,6 +74,7 @@ def shift_frames(ann: annotations_io.Annotations, offset: int) -> annotations_io
     """A copy with every frame number (keyframes and set-up) moved by ``offset``."""
     out = copy.deepcopy(ann)
     out.frames = np.asarray(ann.frames, np.int64) + offset
+    out.proposed = {int(f) + offset: v for f, v in ann.proposed.items()}
     if out.setup is not None:
         out.setup = dict(out.setup, frame=int(out.setup["frame"]) + offset)
     return out

@@ -161,8 +161,10 @@ def _reconstruct_key(state: RunState) -> str:
     st = state.settings
     options = {"identity": st.identity(), "alpha": st.alpha, "T": st.T, "beta": st.beta,
                "shared": st.shared_keyframes, "solver": st.solver, "joints_2d": st.joints_2d, "fps": st.fps,
-               "setup_frame": st.setup_frame, "truth": None if st.truth is None else str(st.truth)}
-    return stamps.key(options, files=(st.video, st.annotations, st.truth))
+               "setup_frame": st.setup_frame, "truth": None if st.truth is None else str(st.truth),
+               "keyframes": st.keyframes, "lift": st.lift, "annotator": [st.sim_sigma, st.sim_bias, st.sim_flags]}
+    from ..engine.prior.model import DEFAULT_PATH as prior_file
+    return stamps.key(options, files=(st.video, st.annotations, st.truth, prior_file))
 
 
 def _reconstruct_once(state: RunState, ann_local, result_path, progress) -> dict:
@@ -307,7 +309,8 @@ def annotations_phase(state: RunState) -> Optional[annotations_io.Annotations]:
     if state.truth is not None:
         from ..engine import annotate_sim
         ann_local = state.timed("annotate", annotate_sim.simulate, state.truth, needed,
-                                parts=[parts[int(f)] for f in needed], video=str(settings.video))
+                                parts=[parts[int(f)] for f in needed], video=str(settings.video),
+                                sigma_px=settings.sim_sigma, bias=settings.sim_bias, flags=settings.sim_flags)
         ann_local.setup = state.setup
         ann_local.image_size = tuple(source.size)
         ann_local.video = str(settings.video)
@@ -356,7 +359,7 @@ def _ask_for_keyframes(state: RunState, ann_local, needed, missing) -> None:
 
 
 def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", joints_2d: str = "transfer",
-                       progress=None, spans=None, timed=None) -> dict:
+                       lift: str = "map", progress=None, spans=None, timed=None) -> dict:
     """Phase two, as both the panel and the batch run it: 2D joints on every frame, then 3D.
 
     Parameters
@@ -366,6 +369,7 @@ def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", jo
     annotations : Annotations in the run's rows (keyframes complete)
     solver : refinement solver of :func:`engine.reconstruct.reconstruct`
     joints_2d : name of the 2D-joint provider (:mod:`runner.providers`)
+    lift : key poses by the MAP lift under the pose prior ("map") or Taylor's rule ("taylor")
     progress : ``progress(done, total, label)`` or None
     spans : ``((a, b), (c, d))``: the share of ``progress`` given to the 2D joints and to the
         3D (the panel's single bar), or None to hand ``progress`` to each as it is
@@ -390,7 +394,7 @@ def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", jo
                                                              prog.scaled(progress, *spans[1]))
     points, confidence = timed("transfer", provide, source, analysis, annotations, progress=p2d)
     result = timed("reconstruct", reconstruct, points, confidence, {"upper": analysis.upper, "lower": analysis.lower},
-                   annotations, solver=solver, fps=source.fps, progress=p3d)
+                   annotations, solver=solver, fps=source.fps, progress=p3d, lift=lift)
     arrays = dict(result)
     arrays.setdefault("joints_2d", points)
     arrays.setdefault("confidence", confidence)
@@ -408,10 +412,24 @@ def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", jo
 def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
     """:func:`reconstruct_arrays` for the batch: engine errors become exit code 2."""
     try:
-        return reconstruct_arrays(state.source, state.analysis, ann_local, solver=state.settings.solver,
-                                  joints_2d=state.settings.joints_2d, progress=progress, timed=state.timed)
+        arrays = reconstruct_arrays(state.source, state.analysis, ann_local, solver=state.settings.solver,
+                                    joints_2d=state.settings.joints_2d, lift=state.settings.lift,
+                                    progress=progress, timed=state.timed)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"reconstruction: {exc}") from None
+    _report_lift(state, arrays)
+    return arrays
+
+
+def _report_lift(state: RunState, arrays: dict) -> None:
+    """The lift's fallback warning and the person's depth flags the pose prior strongly doubts."""
+    if "lift_warning" in arrays:
+        state.log(f"warning: {arrays['lift_warning']}")
+    if len(arrays.get("check_flags", ())):
+        checks = ", ".join(f"frame {int(str(c).split()[0]) + state.start} {str(c).split()[1]}"
+                           for c in arrays["check_flags"])
+        state.log(f"check these depth flags (the pose prior strongly disagrees; yours were kept): {checks}")
+        state.outcome.headline["check these depth flags"] = checks
 
 
 def evaluate_phase(state: RunState, result_path) -> dict:

@@ -53,6 +53,10 @@ class Settings:
     beta: Optional[float] = None
     shared_keyframes: bool = False
     solver: str = "lsq"
+    lift: str = "map"            # engine.reconstruct.LIFTS: key poses under the pose prior, or Taylor's rule
+    sim_sigma: float = 2.0       # the simulated annotator's click noise (px at 640x360), bias and flags
+    sim_bias: float = 0.0
+    sim_flags: str = "all"
     reference_camera: Optional[Path] = None
     reference_video: Optional[Path] = None
     truth: Optional[Path] = None

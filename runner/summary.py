@@ -72,6 +72,8 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline = {"video": str(settings.video), "frames": f"{h.get('frames')} (from video frame {source.start})",
                 "keyframes annotated": f"{h.get('keyframes')} (upper {h.get('keyframes_upper')}, lower "
                                        f"{h.get('keyframes_lower')}), {100 * h.get('annotated_share', 0):.2f}% of frames"}
+    if "check these depth flags" in h:      # the person's flags that the pose prior doubts
+        headline["check these depth flags"] = h["check these depth flags"]
     if "pa_mpjpe_mm" in h:
         headline["PA-MPJPE"] = f"{h['pa_mpjpe_mm']:.1f} mm"
     if "pa_mpjpe_interpolation_mm" in h:
@@ -85,7 +87,7 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
     headline["options"] = (f"alpha {settings.alpha}, T {getattr(analysis.upper, 'T', settings.T)}, beta upper "
                            f"{analysis.upper.beta:.4g} / lower {analysis.lower.beta:.4g}, "
                            f"{'one keyframe set for both parts' if settings.shared_keyframes else 'keyframes per part'}, "
-                           f"solver {settings.solver}")
+                           f"solver {settings.solver}, lift {settings.lift}")
     for name, p in sorted(outcome.paths.items()):
         headline[f"file: {name}"] = str(Path(p).resolve())
     notes = list(getattr(analysis, "warnings", []) or []) + [f"not written: {m}" for m in h.get("not_written", [])]
