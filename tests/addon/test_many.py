@@ -37,14 +37,15 @@ def test_manifest_lines_paths_comments_and_bad_lines(tmp_path):
 
 
 def _same_result(a: Path, b: Path):
-    """Equal, floats to 1e-6 in their own units (m, px, quaternion components): an analysis run
-    beside another process is not bit-stable (the features' float sums under another memory
-    layout; BENCHMARKS.md), which moves results by ~3e-8 m; printed figures are 1e-4 m."""
+    """Equal, floats to 1e-5 in their own units (m, px, quaternion components), a tenth of the
+    printed precision: an analysis run beside another process is not bit-stable (the features'
+    float sums under another memory layout; BENCHMARKS.md), which moved results by up to
+    3e-8 m and 1.2e-6 px in these runs."""
     x, y = np.load(a), np.load(b)
     assert sorted(x.files) == sorted(y.files)
     for k in x.files:
         if x[k].dtype.kind == "f":
-            np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-6, err_msg=k)
+            np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-5, err_msg=k)
         else:
             assert np.array_equal(x[k], y[k]), k
 
