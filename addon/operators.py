@@ -283,15 +283,8 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
         out, solver, mode = str(abspath(s.result_path)), s.solver, s.key_mode
 
         def compute(progress):   # the batch's own phase functions (runner.phases), on the worker thread
-            from ..engine import progress as prog, results
-            from ..engine.frames import open_frames
-            from ..runner.phases import reconstruct_arrays
-            analysis = run_analyse(inputs, prog.scaled(progress, 0.0, 0.2))
-            source = open_frames(inputs["video"], fps=inputs["fps"])
-            result = reconstruct_arrays(source, analysis, ann, solver=solver, progress=progress,
-                                        spans=((0.2, 0.6), (0.6, 1.0)))
-            results.save(out, **result)
-            return result
+            from ..runner.phases import reconstruct_video
+            return reconstruct_video(inputs, ann, out, solver=solver, progress=progress)
 
         def apply(context, result):
             key_result(context, result, mode=mode, report=self.report)

@@ -380,6 +380,23 @@ def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", jo
     return arrays
 
 
+def reconstruct_video(inputs: dict, annotations, result_path, *, solver: str = "lsq", joints_2d: str = "transfer",
+                      progress=None) -> dict:
+    """The panel's Reconstruct, on one progress bar: analysis (cached), 2D joints, 3D, ``result.npz``.
+
+    ``inputs`` are :func:`analyse_video`'s keywords (``video``, ``setup``, ``cache_dir``,
+    ``alpha``, ``T``, ``beta``, ``shared``, ``fps``); returns the saved result arrays.
+    """
+    from ..engine import progress as prog
+    from ..engine.frames import open_frames
+    analysis = analyse_video(progress=prog.scaled(progress, 0.0, 0.2), **inputs)
+    source = open_frames(inputs["video"], fps=inputs.get("fps"))
+    arrays = reconstruct_arrays(source, analysis, annotations, solver=solver, joints_2d=joints_2d,
+                                progress=progress, spans=((0.2, 0.6), (0.6, 1.0)))
+    results.save(result_path, **arrays)
+    return arrays
+
+
 def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
     """:func:`reconstruct_arrays` for the batch: engine errors become exit code 2."""
     try:
