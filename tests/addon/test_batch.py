@@ -291,15 +291,29 @@ def test_batch_headline_figures(e2e):
     assert reported["pck_10"] > 0.9
 
 
-def test_refinement_improves_on_the_keyframe_interpolation(e2e):
+def test_refinement_improves_on_the_keyframe_interpolation(e2e, tmp_path):
     """Refinement helps: PA-MPJPE under that of the smooth key-pose interpolation alone
-    (`initial_joints_3d`, the result's own).  With Taylor's lift this scene measured 0.92 of it,
-    `make bench` 0.86-0.90 on the bench clips (BENCHMARKS.md, "What limits the refinement").
-    With the MAP lift (the batch's default since issue 12) the interpolation itself is better
-    (this scene: 58.3 mm, 57.3 refined: 0.98), so the refinement has less to add; it must
-    still not make the key-pose interpolation worse."""
+    (`initial_joints_3d`, the result's own).  With Taylor's lift (the paper's) this scene
+    measured 0.92 of it; `make bench` 0.86-0.90 on the bench clips (BENCHMARKS.md, "What
+    limits the refinement").  With the MAP lift (the batch's default since issue 12) the key
+    poses are better, so the refinement has less to add: it must still not make the
+    interpolation worse, and the end result must beat Taylor's."""
+    import shutil
+    from keypose.engine import metrics, results
+    scene, out, res = e2e
     refined, interpolated, _ = _pa(e2e)
     assert refined < interpolated, (refined, interpolated)
+    taylor = tmp_path / "taylor"      # the same analysis and clicks, Taylor's key poses
+    shutil.copytree(out, taylor, ignore=shutil.ignore_patterns("verify", "scene.blend*", "motion.bvh"))
+    r = _batch("--video", scene / "main", "--out", taylor, "--simulate-annotator", scene / "truth.npz",
+               "--phase", "reconstruct", "--lift", "taylor", "--no-render")
+    assert r.returncode == 0, r.stderr[-3000:]
+    truth = np.load(scene / "truth.npz")
+    result = results.load(taylor / "result.npz")
+    t_refined = np.nanmean(metrics.pa_mpjpe(result["joints_3d"], truth["joints_cam"]))
+    t_interpolated = np.nanmean(metrics.pa_mpjpe(result["initial_joints_3d"], truth["joints_cam"]))
+    assert t_refined < 0.97 * t_interpolated, (t_refined, t_interpolated)
+    assert refined < t_refined, (refined, t_refined)
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
