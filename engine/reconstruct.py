@@ -86,6 +86,15 @@ def _key_poses(annotations, keyframes, n, lengths, centre, click_noise, method="
     return frames, joints_3d, s, lengths, {}
 
 
+def _prior_terms(lift, prior, lift_info) -> tuple:
+    """The pose prior as a residual block of the refinement, when the key poses used it."""
+    if lift != "map" or str(lift_info.get("lift_method", "")) != "map":
+        return ()
+    from .prior import model
+    from .prior.term import PosePriorTerm
+    return (PosePriorTerm(prior if isinstance(prior, model.PosePrior) else model.load(prior)),)
+
+
 def _lengths(choice, annotations, x2, conf, fps):
     """(L,) limb lengths and the source used (see :func:`reconstruct`'s ``lengths``)."""
     if choice is None:
@@ -117,7 +126,8 @@ def _centre(annotations, x2, conf):
 
 
 def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=None, fps=None,
-                click_noise=CLICK_NOISE, lengths=None, progress=None, lift="taylor", prior=None) -> dict:
+                click_noise=CLICK_NOISE, lengths=None, progress=None, lift="taylor", prior=None,
+                refine_prior: bool = True) -> dict:
     """3D motion for every frame.
 
     Parameters
@@ -151,10 +161,14 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     lift : {"taylor", "map"}
         Key poses by Taylor's rule (Bayesian with ``click_noise``; the paper's method), or all
         together as one MAP problem under the pose prior (:mod:`engine.keypose_map`; the
-        person's limb lengths are then solved too).  A prior that cannot be loaded falls back
-        to Taylor's rule with a warning (``lift_warning`` in the result).
+        person's limb lengths are then solved too), the prior then also one residual block of
+        the lsq refinement (:mod:`engine.prior.term`).  A prior that cannot be loaded falls
+        back to Taylor's rule with a warning (``lift_warning`` in the result).
     prior : path-like or engine.prior.model.PosePrior, optional
         The prior of ``lift="map"``; default the committed ``engine/data/pose_prior.npz``.
+    refine_prior : bool
+        With ``lift="map"``, the prior is also a residual block of the refinement (False: only
+        the key poses use it; for the ablation in BENCHMARKS.md).
 
     Returns
     -------
@@ -198,7 +212,7 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
         joints_3d, scale = smooth.joints_3d, smooth.scale
     else:
         fit = refine(smooth.joints_3d, xc, conf, lengths, solver=solver, fps=fps,
-                     progress=scaled(progress, 0.15, 0.95, 100))
+                     progress=scaled(progress, 0.15, 0.95, 100), extra_terms=_prior_terms(lift if refine_prior else "taylor", prior, lift_info))
         joints_3d, scale, outlier = fit["joints_3d"], fit["scale"], fit["outlier"]
     report(progress, 95, 100, "link rotations")
 

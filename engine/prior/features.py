@@ -6,9 +6,9 @@ the spine orthogonalised against ``x``, ``z = x cross y``.  The features are the
 ``x`` component (its ``y`` follows, its ``z`` is 0 by construction) and the three body-frame
 components of every other link: :data:`D` values.
 
-Every function here is written with ``*``, ``+`` and ``sqrt`` only, so it accepts complex
-input: the prior's Jacobian (:func:`engine.prior.model.residual_jacobian`) is taken by the
-complex step, exact to rounding.
+Every function here is written with ``*``, ``+`` and ``sqrt`` only (it also accepts complex
+input); the prior's Jacobian (:func:`engine.prior.model.residual_jacobian`) is taken by
+central differences.
 """
 from __future__ import annotations
 

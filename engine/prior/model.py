@@ -54,7 +54,9 @@ class PosePrior:
     def _whitened(self, x):
         """(..., C, D) ``U_c (x - mu_c)``."""
         x = np.asarray(x)
-        return np.stack([(x - m) @ u.T for m, u in zip(self.means, self.prec_chol)], axis=-2)
+        # einsum, not BLAS: numpy's OpenBLAS splits a product by its thread count, which moved
+        # the refinement's last bits between a 1- and a 2-thread run.
+        return np.stack([np.einsum("...d,ed->...e", x - m, u) for m, u in zip(self.means, self.prec_chol)], axis=-2)
 
     def neg_log_density(self, x) -> np.ndarray:
         """``-log p(x)`` of features, (..., D) -> (...) (the full mixture; constant included)."""
@@ -79,8 +81,7 @@ def residual(prior: PosePrior, directions, component=None):
     ----------
     prior : PosePrior
     directions : ndarray of shape (..., L, 3)
-        Unit link directions (any rotation: the features are rotation-free); may be complex
-        (complex-step differentiation).
+        Unit link directions (any rotation: the features are rotation-free).
     component : ndarray of int of shape (...), optional
         Component to use; default the least-cost one at ``directions``.
 
@@ -98,7 +99,11 @@ def residual(prior: PosePrior, directions, component=None):
 
 
 def residual_jacobian(prior: PosePrior, directions, component=None):
-    """Jacobian of :func:`residual` over the directions (complex step, exact to rounding).
+    """Jacobian of :func:`residual` over the directions (central differences).
+
+    Real central differences, not the complex step: numpy's complex products round by the
+    buffers' alignment (SIMD with or without FMA), which made two runs of the same input
+    differ in their last bits; real elementwise operations round the same way every time.
 
     Parameters
     ----------
@@ -114,11 +119,11 @@ def residual_jacobian(prior: PosePrior, directions, component=None):
     """
     d = np.asarray(directions, float)
     c = prior.components(features(d)) if component is None else np.asarray(component)
-    h = 1e-20
-    steps = np.eye(3 * L).reshape(3 * L, L, 3) * (1j * h)              # (3L, L, 3)
-    dc = d[..., None, :, :] + steps                                     # (..., 3L, L, 3)
-    rc = residual(prior, dc, np.broadcast_to(np.asarray(c)[..., None], dc.shape[:-2]))
-    jac = np.imag(rc) / h                                               # (..., 3L, D + 1)
+    h = 1e-6
+    steps = np.eye(3 * L).reshape(3 * L, L, 3) * h                     # (3L, L, 3)
+    cc = np.broadcast_to(np.asarray(c)[..., None], d.shape[:-2] + (3 * L,))
+    jac = (residual(prior, d[..., None, :, :] + steps, cc)
+           - residual(prior, d[..., None, :, :] - steps, cc)) / (2 * h)   # (..., 3L, D + 1)
     r = residual(prior, d, c)
     return r, np.swapaxes(jac, -1, -2).reshape(r.shape + (L, 3))
 

@@ -265,22 +265,23 @@ def solve_lsq(initial, joints_2d, confidence, lengths, fps=None, prior_weight=PR
     starts = list(range(0, n, core))
     solved = np.zeros(n, bool)
     P[:], scale[:], off[:] = np.nan, np.nan, np.nan
-    for i, a in enumerate(starts):
-        b = min(a + core, n)
-        lo, hi = max(0, a - pad), min(n, b + pad)
-        if only is not None and not np.asarray(only)[lo:hi].any():
-            continue
-        solved[a:b] = True
-        # Seam continuity: the left padding starts from what the previous window solved.
-        d_init = d0[lo:hi].copy()
-        if a > 0 and solved[a - 1]:
-            d_init[:a - lo] = link_directions(P[lo:a])
-        terms = default_terms() + [t.window(lo, hi) for t in extra_terms]
-        Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
-                                        conf[lo:hi], lengths, ws, wp[lo:hi], sigma, s_ref, max_iter, terms)
-        P[a:b], scale[a:b], off[a:b] = Pw[a - lo:b - lo], sw_[a - lo:b - lo], ow[a - lo:b - lo]
-        nfev += nf
-        report(progress, i + 1, len(starts), "refining (lsq)")
+    with _single_threaded_blas():   # every product on one thread: the same bits at any thread count
+        for i, a in enumerate(starts):
+            b = min(a + core, n)
+            lo, hi = max(0, a - pad), min(n, b + pad)
+            if only is not None and not np.asarray(only)[lo:hi].any():
+                continue
+            solved[a:b] = True
+            # Seam continuity: the left padding starts from what the previous window solved.
+            d_init = d0[lo:hi].copy()
+            if a > 0 and solved[a - 1]:
+                d_init[:a - lo] = link_directions(P[lo:a])
+            terms = default_terms() + [t.window(lo, hi) for t in extra_terms]
+            Pw, sw_, ow, nf = _solve_window(d_init, pose0[lo:hi], s0[lo:hi], off0[lo:hi], x2[lo:hi],
+                                            conf[lo:hi], lengths, ws, wp[lo:hi], sigma, s_ref, max_iter, terms)
+            P[a:b], scale[a:b], off[a:b] = Pw[a - lo:b - lo], sw_[a - lo:b - lo], ow[a - lo:b - lo]
+            nfev += nf
+            report(progress, i + 1, len(starts), "refining (lsq)")
     joints = P.copy()
     joints[..., :2] += (off / scale[:, None])[:, None, :]
     return joints, scale, {"sigma_px": sigma, "iterations": nfev, "solved": solved}
