@@ -25,8 +25,11 @@ def register():
     reg()
     for owner, name, make in props:
         setattr(owner, name, make())
+    from . import menus
+    menus.register()
 
     def undo():
+        menus.unregister()
         for owner, name, _ in reversed(props):
             if hasattr(owner, name):
                 delattr(owner, name)

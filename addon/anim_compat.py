@@ -13,6 +13,16 @@ import numpy as np
 _SLOTTED = hasattr(bpy.types, "ActionSlot")
 
 
+def _new_takes(keyword: str) -> bool:
+    """Whether ``ActionChannelbagFCurves.new`` has the parameter ``keyword`` (5.0 added
+    ``group_name``; 4.4 and 4.5 reject it with a TypeError)."""
+    rna = getattr(bpy.types, "ActionChannelbagFCurves", None)
+    return rna is not None and keyword in rna.bl_rna.functions["new"].parameters.keys()
+
+
+_GROUP_IN_NEW = _SLOTTED and _new_takes("group_name")
+
+
 def _interp_value(name: str) -> int:
     return bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[name].value
 
@@ -46,9 +56,15 @@ class _Curves:
         return self._curves.find(data_path, index=index)
 
     def new(self, data_path: str, index: int, group: str):
-        if _SLOTTED:
+        if not _SLOTTED:  # Blender 4.2 / 4.3
+            return self._curves.new(data_path, index=index, action_group=group)
+        if _GROUP_IN_NEW:
             return self._curves.new(data_path, index=index, group_name=group)
-        return self._curves.new(data_path, index=index, action_group=group)
+        fc = self._curves.new(data_path, index=index)   # 4.4 / 4.5: group it afterwards
+        groups = getattr(self._bag, "groups", None)
+        if groups is not None and group:
+            fc.group = groups.get(group) or groups.new(group)
+        return fc
 
     def ensure(self, data_path: str, index: int, group: str):
         """The F-curve for ``data_path[index]``, emptied of keys, created if missing."""

@@ -5,12 +5,15 @@ Steps
 1. ``pip download --only-binary :all:`` the wheels Blender does not ship (scipy,
    opencv-python-headless; never numpy, which Blender bundles and which must not be
    shadowed) for each platform, into ``./wheels``.
-2. Stage the package (root ``__init__.py``, ``engine/``, ``addon/``, the manifest with the
-   ``wheels`` and ``platforms`` of the platforms asked for) in ``build/extension``.
+2. Stage the package (root ``__init__.py``, ``engine/``, ``addon/`` less :data:`NOT_SHIPPED`,
+   the manifest with the ``wheels`` and ``platforms`` of the platforms asked for and the
+   range's ``blender_version_min/max``) in ``build/extension``.
 3. Run Blender's own extension builder, the bl_pkg command-line tool that ships in the
-   bpy wheel (``blender_ext.py build --split-platforms``), into ``dist/``, then
-   ``blender_ext.py validate`` on every zip.
+   bpy wheel (``blender_ext.py build --split-platforms``), then ``blender_ext.py validate``
+   on every zip, into ``dist/keypose-<version>-blender<first>-<platform>.zip``.
 
+Steps 1-3 run once per Blender range: the ``# blender MIN-MAX: scipy==X`` lines of
+requirements.txt (Blender before 5.0 bundles a numpy older than scipy 1.17 accepts).
 The versions come from ``requirements.txt`` so the zip carries what the tests ran on.
 This module does not import bpy; it finds ``blender_ext.py`` through the installed wheel's
 files, so any Python that has ``bpy`` installed can run it.
@@ -23,10 +26,16 @@ import re
 import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("scipy", "opencv-python-headless")
+NOT_SHIPPED = ("addon/build_extension.py", "addon/batch.py", "addon/demo.py", "addon/report.py",
+               "addon/pipeline.py", "addon/package.py")
+"""Repository files that run only outside Blender (the batch, the demo, their report and
+pipeline, the build tool): left out of the zip.  tests/addon/test_extension.py checks that
+nothing shipped imports them."""
 # pip --platform tags per Blender platform.  pip matches these tags literally (no expansion
 # to older compatible ones), so each list names every tag we accept, newest first.
 # opencv 4.11's macOS wheels need macOS 13 (scipy's are older), so 13.0 bounds both there.
@@ -45,17 +54,58 @@ class BuildError(RuntimeError):
     """A build step failed; the message says which and why."""
 
 
-def pinned_versions(requirements: Path = ROOT / "requirements.txt") -> dict:
-    """``{package: version}`` for :data:`PACKAGES`, from the ``name==version`` pins."""
+def pinned_versions(requirements: Path = ROOT / "requirements.txt", packages=PACKAGES) -> dict:
+    """``{package: version}`` for ``packages``, from the ``name==version`` pins."""
     pins = {}
     for line in requirements.read_text().splitlines():
         m = re.match(r"^\s*([A-Za-z0-9_.\-]+)\s*==\s*([^\s#;]+)", line)
         if m:
             pins[m.group(1).lower()] = m.group(2)
-    missing = [p for p in PACKAGES if p not in pins]
+    missing = [p for p in packages if p not in pins]
     if missing:
         raise BuildError(f"{requirements}: no '==' pin for {missing}")
-    return {p: pins[p] for p in PACKAGES}
+    return {p: pins[p] for p in packages}
+
+
+@dataclass(frozen=True)
+class BlenderRange:
+    """Blender versions ``[min, max)`` served by one zip and the wheels that zip carries."""
+    min: str
+    max: str
+    packages: dict
+
+    @property
+    def label(self) -> str:
+        """``"4.2"``: the zip's name and ``--ranges`` call a range by its first version."""
+        return ".".join(self.min.split(".")[:2])
+
+
+def _version_tuple(text: str) -> tuple:
+    return tuple(int(x) for x in re.findall(r"\d+", text)[:3])
+
+
+def blender_ranges(requirements: Path = ROOT / "requirements.txt") -> list:
+    """The ``# blender MIN-MAX: scipy==X`` lines of requirements.txt as :class:`BlenderRange`
+    (the other packages at their main pins), oldest first."""
+    main = pinned_versions(requirements)
+    out = []
+    for line in requirements.read_text().splitlines():
+        m = re.match(r"^#\s*blender\s+([\d.]+)\s*-\s*([\d.]+)\s*:(.*)$", line)
+        if m:
+            pins = {k.lower(): v for k, v in re.findall(r"([A-Za-z0-9_.\-]+)==([^\s]+)", m.group(3))}
+            out.append(BlenderRange(m.group(1), m.group(2), {p: pins.get(p, main[p]) for p in PACKAGES}))
+    if not out:
+        raise BuildError(f"{requirements}: no '# blender MIN-MAX: ...' line")
+    return sorted(out, key=lambda r: _version_tuple(r.min))
+
+
+def range_for(blender_version: str, requirements: Path = ROOT / "requirements.txt") -> BlenderRange:
+    """The range whose zip serves ``blender_version``."""
+    v = _version_tuple(blender_version)
+    for r in blender_ranges(requirements):
+        if _version_tuple(r.min) <= v < _version_tuple(r.max):
+            return r
+    raise BuildError(f"no extension build serves Blender {blender_version}")
 
 
 def blender_ext_cli() -> Path:
@@ -127,8 +177,9 @@ def _toml_list(values) -> str:
     return "[" + ", ".join(f'"{v}"' for v in values) + "]"
 
 
-def stage(platforms, wheels: dict, out: Path) -> Path:
-    """Copy the package into ``out`` with a manifest naming exactly these platforms and wheels."""
+def stage(platforms, wheels: dict, out: Path, blender_range: BlenderRange = None) -> Path:
+    """Copy the package into ``out`` with a manifest naming exactly these platforms and wheels
+    (and the Blender versions of ``blender_range``)."""
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -136,8 +187,8 @@ def stage(platforms, wheels: dict, out: Path) -> Path:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
     for sub in ("engine", "addon"):
         shutil.copytree(ROOT / sub, out / sub, ignore=ignore)
-    # The build tool itself is not part of the add-on.
-    (out / "addon" / "build_extension.py").unlink(missing_ok=True)
+    for rel in NOT_SHIPPED:
+        (out / rel).unlink(missing_ok=True)
     (out / "wheels").mkdir()
     rel = []
     for path in sorted({p for ps in wheels.values() for p in ps}):
@@ -150,6 +201,9 @@ def stage(platforms, wheels: dict, out: Path) -> Path:
     text = (ROOT / "blender_manifest.toml").read_text()
     text = _set_toml_key(text, "platforms", _toml_list(platforms))
     text = _set_toml_key(text, "wheels", _toml_list(rel))
+    if blender_range is not None:
+        text = _set_toml_scalar(text, "blender_version_min", blender_range.min)
+        text = _set_toml_scalar(text, "blender_version_max", blender_range.max)
     (out / "blender_manifest.toml").write_text(text)
     return out
 
@@ -160,6 +214,13 @@ def _set_toml_key(text: str, key: str, value: str) -> str:
     if not pattern.search(text):
         raise BuildError(f"blender_manifest.toml has no top-level '{key} = [...]' entry to fill in")
     return pattern.sub(lambda _: f"{key} = {value}", text, count=1)
+
+
+def _set_toml_scalar(text: str, key: str, value: str) -> str:
+    pattern = re.compile(rf'^{key}\s*=\s*"[^"]*"\s*$', re.M)
+    if not pattern.search(text):
+        raise BuildError(f"blender_manifest.toml has no top-level '{key} = \"...\"' entry to fill in")
+    return pattern.sub(lambda _: f'{key} = "{value}"', text, count=1)
 
 
 def run_cli(cli: Path, *args) -> str:
@@ -173,28 +234,45 @@ def run_cli(cli: Path, *args) -> str:
 
 def build(platforms=tuple(PLATFORM_TAGS), wheel_dir: Path = ROOT / "wheels",
           dist: Path = ROOT / "dist", staging: Path = ROOT / "build" / "extension",
-          download: bool = True) -> list:
-    """Download, stage, build and validate; return the built zip paths (one per platform)."""
+          download: bool = True, ranges=None) -> list:
+    """Download, stage, build and validate; return the built zip paths.
+
+    One zip per platform and Blender range (``ranges``: labels such as ``"4.2"``, default
+    all of :func:`blender_ranges`), named ``keypose-<version>-blender<label>-<platform>.zip``.
+    """
     platforms = list(platforms)
-    versions = pinned_versions()
-    if download:
-        wheels = download_wheels(platforms, wheel_dir, versions)
-    else:
-        wheels = {p: wheels_for(p, wheel_dir, versions) for p in platforms}
-    src = stage(platforms, wheels, staging)
+    chosen = blender_ranges()
+    if ranges is not None:
+        unknown = set(ranges) - {r.label for r in chosen}
+        if unknown:
+            raise BuildError(f"unknown Blender range(s) {sorted(unknown)}; choose from {[r.label for r in chosen]}")
+        chosen = [r for r in chosen if r.label in ranges]
     cli = blender_ext_cli()
     dist.mkdir(parents=True, exist_ok=True)
-    before = {p: p.stat().st_mtime for p in dist.glob("*.zip")}
-    print(run_cli(cli, "build", "--source-dir", str(src), "--output-dir", str(dist), "--split-platforms"))
-    zips = sorted(p for p in dist.glob("*.zip")
-                  if any(p.name.endswith(f"-{pl.replace('-', '_')}.zip") for pl in platforms)
-                  and before.get(p) != p.stat().st_mtime)
-    if len(zips) != len(platforms):
-        raise BuildError(f"expected {len(platforms)} zip(s) in {dist}, the builder wrote {[z.name for z in zips]}")
-    for z in zips:
-        run_cli(cli, "validate", str(z))
-        print(f"validated {z} ({z.stat().st_size / 1e6:.1f} MB)")
-    return zips
+    out = []
+    for rng in chosen:
+        if download:
+            wheels = download_wheels(platforms, wheel_dir, rng.packages)
+        else:
+            wheels = {p: wheels_for(p, wheel_dir, rng.packages) for p in platforms}
+        src = stage(platforms, wheels, staging, rng)
+        tmp = staging.parent / f"{staging.name}-dist"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        print(run_cli(cli, "build", "--source-dir", str(src), "--output-dir", str(tmp), "--split-platforms"))
+        zips = sorted(tmp.glob("*.zip"))
+        if len(zips) != len(platforms):
+            raise BuildError(f"expected {len(platforms)} zip(s), the builder wrote {[z.name for z in zips]}")
+        for z in zips:
+            run_cli(cli, "validate", str(z))
+            stem, _, plat = z.stem.rpartition("-")
+            target = dist / f"{stem}-blender{rng.label}-{plat}.zip"
+            shutil.move(str(z), target)
+            print(f"validated {target} (Blender {rng.min} to {rng.max}, scipy {rng.packages['scipy']}, "
+                  f"{target.stat().st_size / 1e6:.1f} MB)")
+            out.append(target)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
 
 
 def main(argv=None) -> int:
@@ -205,10 +283,13 @@ def main(argv=None) -> int:
     parser.add_argument("--dist", type=Path, default=ROOT / "dist", help="output folder (default: ./dist)")
     parser.add_argument("--staging", type=Path, default=ROOT / "build" / "extension")
     parser.add_argument("--no-download", action="store_true", help="use the wheels already in --wheels")
+    parser.add_argument("--ranges", help="comma-separated Blender ranges by first version, e.g. 4.2 "
+                                         "(default: every '# blender' line of requirements.txt)")
     args = parser.parse_args(argv)
     try:
         build([p.strip() for p in args.platforms.split(",") if p.strip()], args.wheels, args.dist,
-              args.staging, download=not args.no_download)
+              args.staging, download=not args.no_download,
+              ranges=None if not args.ranges else [r.strip() for r in args.ranges.split(",")])
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -12,7 +12,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
-from bpy_extras.io_utils import ExportHelper, ImportHelper
+from bpy_extras.io_utils import ExportHelper, ImportHelper, orientation_helper
 
 from ..engine import EngineError
 from ..engine.annotations import SETUP_MARKS
@@ -95,7 +95,9 @@ def current_frame(context) -> int:
 
 
 def abspath(path: str) -> Path:
-    return Path(bpy.path.abspath(path)).resolve()
+    """A setting's path; ``//`` of an unsaved file goes to a temporary folder (addon/paths.py)."""
+    from . import paths
+    return paths.resolve(path)
 
 
 def _setup_or_error(clip, settings) -> dict:
@@ -516,6 +518,12 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     to the weak-perspective depth that camera implies; callers that place it themselves
     (the batch, aligned to a truth) pass ``place=False``.
     """
+    from . import safety
+    with safety.undo_on_error(context):       # a failure leaves no half-built skeleton behind
+        return _key_result(context, result, mode=mode, matrix=matrix, place=place, report=report)
+
+
+def _key_result(context, result: dict, *, mode, matrix, place, report):
     from . import posemath
     s = getattr(context.scene, "keypose", None)
     parent = None
@@ -524,8 +532,11 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     clip = s.clip if s is not None else None
     start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
     if place and parent is not None and "scale" in result:
-        # The result's depth is only relative: stand it where the main camera sees the person,
-        # so a reference camera looking at the person sees the armature too (Verify).
+        # The result's depth is only relative: at the subject's metric height, stand it where
+        # the main camera sees the person, so a reference camera sees the armature too (Verify).
+        from ..engine.placement import to_subject_height
+        height = s.subject_height if s is not None else 1.75
+        result = to_subject_height(result, height)
         result = dict(result, joints_3d=_placed_in_camera(context, parent, result, start))
     lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
     if worst > 1e-6:
@@ -537,9 +548,13 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
 
 
 def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
-    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame."""
-    from . import posemath
-    from .pipeline import place_in_camera
+    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame.
+
+    The intrinsics are the camera's lens and sensor over the clip's own pixel size (the
+    result's pixels), never the scene's render size.
+    """
+    from . import anim_compat, posemath
+    from ..engine.placement import place_in_camera
     n = len(result["joints_3d"])
     cam = camera.data
     frames = start + np.arange(n)
@@ -547,14 +562,23 @@ def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
     anim = cam.animation_data
     curve = None
     if anim is not None and anim.action is not None:
-        from . import anim_compat
         curve = anim_compat.fcurves_for(anim.action, cam).find("lens", 0)
     if curve is not None:
         lens = np.array([curve.evaluate(float(f)) for f in frames])
-    render = context.scene.render
-    K = posemath.intrinsics_from_blender(lens, cam.sensor_width, cam.shift_x, cam.shift_y,
-                                         render.resolution_x, render.resolution_y)
+    width, height = _image_size(context, camera)
+    K = posemath.camera_intrinsics(lens, cam.sensor_width, cam.sensor_height, cam.sensor_fit,
+                                   cam.shift_x, cam.shift_y, width, height)
     return place_in_camera(result, K)
+
+
+def _image_size(context, camera) -> tuple:
+    """Pixel size of the main camera's images: the clip's, else the one the camera was built for."""
+    s = getattr(context.scene, "keypose", None)
+    if s is not None and s.clip is not None:
+        return tracks.clip_size(s.clip)
+    if "keypose_width" in camera:
+        return int(camera["keypose_width"]), int(camera["keypose_height"])
+    raise EngineError(f"camera {camera.name}: unknown image size; pick the clip first (Keypose > Clip)")
 
 
 def _cv_axes() -> np.ndarray:
@@ -580,9 +604,12 @@ class KEYPOSE_OT_load_result(bpy.types.Operator, ImportHelper):
         s = settings_of(context)
         try:
             result = results.load(self.filepath)
+            if s.clip is not None:
+                from ..engine.placement import check_fits_clip
+                check_fits_clip(result, *tracks.clip_size(s.clip), s.clip.frame_duration, source=self.filepath)
             key_result(context, result, mode=s.key_mode, report=self.report)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the boundary: one line, the scene as it was
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s.result_path = self.filepath
         return {'FINISHED'}
@@ -686,15 +713,18 @@ class _ExportArmature(ExportHelper):
     def execute(self, context):
         from . import exports
         try:
-            getattr(exports, self.export_name)(context, self.filepath)
-        except (EngineError, RuntimeError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            getattr(exports, self.export_name)(context, self.filepath, axis_forward=self.axis_forward,
+                                               axis_up=self.axis_up)
+        except Exception as exc:  # the boundary: one line, the temporary export rig is already gone
+            self.report({'ERROR'}, f"{self.filepath}: {jobs.describe(exc)}")
             return {'CANCELLED'}
+        self.report({'INFO'}, f"wrote {self.filepath} ({self.axis_up} up, {self.axis_forward} forward)")
         return {'FINISHED'}
 
 
+@orientation_helper(axis_forward='-Z', axis_up='Y')
 class KEYPOSE_OT_export_bvh(_ExportArmature, bpy.types.Operator):
-    """Export the keyed armature as BVH (Blender's bundled exporter)"""
+    """Export the keyed armature's motion as BVH (Blender's bundled exporter; Y up by default)"""
     bl_idname = "keypose.export_bvh"
     bl_label = "Export BVH"
     filename_ext = ".bvh"
@@ -702,8 +732,9 @@ class KEYPOSE_OT_export_bvh(_ExportArmature, bpy.types.Operator):
     export_name = "export_bvh"
 
 
+@orientation_helper(axis_forward='-Z', axis_up='Y')
 class KEYPOSE_OT_export_fbx(_ExportArmature, bpy.types.Operator):
-    """Export the keyed armature and body as FBX (Blender's bundled exporter)"""
+    """Export the keyed armature and body as FBX, one take (Blender's bundled exporter; Y up by default)"""
     bl_idname = "keypose.export_fbx"
     bl_label = "Export FBX"
     filename_ext = ".fbx"

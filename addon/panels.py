@@ -47,6 +47,9 @@ class KEYPOSE_PT_clip(_ClipPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(s, "clip", text="")
         row.operator("keypose.load_clip", text="", icon='FILE_FOLDER')
+        if not bpy.data.filepath:       # where "//" paths go until the file is saved
+            from .paths import unsaved_folder
+            layout.label(text=f"Unsaved file: cache and output go to {unsaved_folder()}", icon='ERROR')
         _job_row(layout, context)
 
 
@@ -129,6 +132,7 @@ class KEYPOSE_PT_reconstruct(_ClipPanel, bpy.types.Panel):
         col.prop(s, "solver")
         col.prop(s, "key_mode")
         col.prop(s, "main_camera")
+        col.prop(s, "subject_height")
         col.prop(s, "result_path")
         col.operator("keypose.reconstruct", icon='POSE_HLT')
         col.operator("keypose.load_result", icon='FILE_TICK')

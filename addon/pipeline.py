@@ -645,39 +645,8 @@ def place_at_truth(result: dict, truth: dict) -> np.ndarray:
     return scale * metrics.root_relative(x3) + cam[:, ROOT:ROOT + 1]
 
 
-def place_in_camera(result: dict, K: np.ndarray) -> np.ndarray:
-    """The reconstruction moved to where the main camera sees the person.
-
-    The result is orthographic: pixel = ``scale * (X, Y) + principal_point``, depth only
-    relative.  Read as weak perspective through the main camera's ``K``, the person stands
-    at depth ``Z = f / scale`` and the image offset of the principal point from ``K``'s
-    centre is ``(pp - c) / scale`` in the same units; joints keep their relative depths.
-    That puts the armature in front of the main camera, where a reference camera that
-    looks at the person sees it (the verification render); shape and rotations are unchanged.
-
-    Parameters
-    ----------
-    result : dict with ``joints_3d (N, J, 3)``, ``scale (N,)``, ``principal_point (2,)``
-    K : ndarray of shape (N, 3, 3) or (3, 3), the main camera's intrinsics per frame
-
-    Returns
-    -------
-    ndarray of shape (N, J, 3), the main camera's frame (OpenCV axes), units of the limb lengths
-    """
-    from ..engine.skeleton import ROOT
-    x3 = np.asarray(result["joints_3d"], float)
-    n = x3.shape[0]
-    K = np.broadcast_to(np.asarray(K, float), (n, 3, 3))
-    s = np.asarray(result["scale"], float).reshape(n)
-    if not (np.isfinite(s).all() and (s > 0).all()):
-        raise EngineError("result: scale must be positive and finite to place it in the camera")
-    pp = np.asarray(result.get("principal_point", K[0, :2, 2]), float).reshape(2)
-    f = 0.5 * (K[:, 0, 0] + K[:, 1, 1])
-    offset = np.empty((n, 3))
-    offset[:, :2] = (pp[None] - K[:, :2, 2]) / s[:, None]
-    offset[:, 2] = f / s - x3[:, ROOT, 2]
-    return x3 + offset[:, None, :]
-
+# The placement is engine maths now (engine/placement.py); the batch calls it from here.
+from ..engine.placement import place_in_camera  # noqa: E402,F401
 
 
 def load_reference_camera(path: Path, source) -> dict:

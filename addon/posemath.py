@@ -241,3 +241,39 @@ def intrinsics_from_blender(lens: np.ndarray, sensor_width: float, shift_x: floa
     K[:, 1, 2] = (height - 1) / 2.0 + shift_y * width
     K[:, 2, 2] = 1.0
     return K
+
+
+def camera_intrinsics(lens, sensor_width: float, sensor_height: float, sensor_fit: str,
+                      shift_x: float, shift_y: float, width: int, height: int) -> np.ndarray:
+    """OpenCV intrinsics of a Blender camera seeing a ``width`` x ``height`` image, any sensor fit.
+
+    Parameters
+    ----------
+    lens : ndarray of shape (N,)
+        Focal length in mm per frame.
+    sensor_width, sensor_height : float
+        mm; ``sensor_fit`` says which one spans the image ('AUTO': the larger side spans
+        ``sensor_width``, as Blender does).
+    shift_x, shift_y : float
+        Blender's lens shift, fractions of the larger side.
+    width, height : int
+        The image's pixel size: the clip's, not the scene's render size.
+
+    Returns
+    -------
+    ndarray of shape (N, 3, 3)
+    """
+    if sensor_fit == 'VERTICAL':
+        px_per_mm = height / sensor_height
+    elif sensor_fit == 'HORIZONTAL' or width >= height:
+        px_per_mm = width / sensor_width
+    else:  # AUTO, portrait image: the sensor width spans the height
+        px_per_mm = height / sensor_width
+    lens = np.atleast_1d(np.asarray(lens, float))
+    side = max(width, height)
+    K = np.zeros((lens.size, 3, 3))
+    K[:, 0, 0] = K[:, 1, 1] = lens * px_per_mm
+    K[:, 0, 2] = (width - 1) / 2.0 - shift_x * side
+    K[:, 1, 2] = (height - 1) / 2.0 + shift_y * side
+    K[:, 2, 2] = 1.0
+    return K

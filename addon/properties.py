@@ -63,6 +63,9 @@ class KEYPOSE_PG_settings(bpy.types.PropertyGroup):
     key_mode: EnumProperty(name="Keys", items=[
         ("DENSE", "Every frame", "The engine's slerped rotations keyed on every frame"),
         ("SPARSE", "Key poses + layer", "Keys on the control points, refinement as an NLA layer")])
+    subject_height: FloatProperty(name="Subject height", default=1.75, min=0.3, max=3.0, unit='LENGTH',
+                                  description="The person's standing height in metres: gives the result its "
+                                              "metric size, so it stands at the right depth in front of the main camera")
     main_camera: PointerProperty(name="Main camera", type=bpy.types.Object, poll=_is_camera,
                                  description="Camera of the input video; places the armature in the world")
     ref_camera: PointerProperty(name="Reference camera", type=bpy.types.Object, poll=_is_camera,

@@ -130,7 +130,8 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
     if arm is None:
         raise EngineError("no 'Keypose Skeleton' armature: reconstruct or load a result first")
     width, height = _render_size(cam, s.ref_clip)
-    out = Path(bpy.path.abspath(str(out_dir if out_dir is not None else s.output_dir))) / "verify"
+    from . import paths
+    out = paths.resolve(str(out_dir if out_dir is not None else s.output_dir)) / "verify"
     out.mkdir(parents=True, exist_ok=True)
     scene = context.scene
     main_src = open_frames(tracks.video_path(s.clip)) if s.clip is not None else None
@@ -141,31 +142,25 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
     n = int(len(j2d)) if j2d is not None else scene.frame_end - first + 1
     rows = list(range(0, n, max(1, every)))
 
+    # The render happens in a scene of its own holding only the armature, its body and the
+    # cameras (linked, not copied): the user's scene, its objects, render, Workbench and
+    # Cycles settings are never touched, and the scene is removed afterwards.
     # A modal run resumes this generator on later timer ticks, after which bpy references
     # may be stale (undo, edits): keep names and look the data up again at every step.
-    scene_name, cam_name = scene.name, cam.name
-    prev_camera = scene.camera.name if scene.camera is not None else None
-    saved = (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
-             scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
-             scene.frame_current)
-    scene.camera = cam
-    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = width, height, 100
-    scene.render.film_transparent = True
-    scene.render.image_settings.file_format = 'PNG'
-    scene.render.image_settings.color_mode = 'RGBA'
-    _set_engine(scene, engine)
+    cam_name = cam.name
+    render_scene = _verification_scene(scene, arm, cam, width, height, engine)
+    render_name = render_scene.name
     written, tiles = [], []
     try:
         for done, row in enumerate(rows):
             yield done, len(rows), f"Render verification: frame {row}"
-            scene = bpy.data.scenes.get(scene_name)
-            if scene is None or bpy.data.objects.get(cam_name) is None:
-                raise EngineError("the scene or the reference camera was removed during the verification render")
-            scene.camera = bpy.data.objects[cam_name]
-            scene.frame_set(first + row)
+            render_scene = bpy.data.scenes.get(render_name)
+            if render_scene is None or bpy.data.objects.get(cam_name) is None:
+                raise EngineError("the reference camera was removed during the verification render")
+            render_scene.frame_set(first + row)
             raw = out / f"render_{row:05d}.png"
-            scene.render.filepath = str(raw)
-            bpy.ops.render.render(write_still=True)
+            render_scene.render.filepath = str(raw)
+            bpy.ops.render.render(write_still=True, scene=render_name)
             render = cv2.imread(str(raw), cv2.IMREAD_UNCHANGED)
             if render is None:
                 raise EngineError(f"{raw}: the render was not written")
@@ -191,33 +186,52 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
         cv2.imwrite(str(sheet), compose.contact_sheet(tiles, columns=2 if len(panels) > 2 else 3))
         written.append(sheet)
         yield len(rows), len(rows), "Render verification: contact sheet"
-    finally:  # put the scene's render settings back, whatever happened
-        scene = bpy.data.scenes.get(scene_name)
-        if scene is not None:
-            scene.camera = bpy.data.objects.get(prev_camera) if prev_camera else None
-            (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y,
-             scene.render.resolution_percentage, scene.render.film_transparent, scene.render.filepath,
-             fc) = saved
-            scene.frame_set(fc)
+    finally:
+        render_scene = bpy.data.scenes.get(render_name)
+        if render_scene is not None:
+            bpy.data.scenes.remove(render_scene)
     return written
 
 
-def _set_engine(scene, engine: str) -> None:
-    scene.render.engine = engine
+RENDER_SCENE = "Keypose Verification"
+
+
+def _verification_scene(scene, arm, cam, width: int, height: int, engine: str):
+    """A new scene with the armature, its children and the cameras it needs linked in."""
+    render_scene = bpy.data.scenes.new(RENDER_SCENE)
+    objects = {arm, cam, *arm.children}
+    for obj in list(objects):          # what the armature and the camera follow (a moving main camera)
+        parent = obj.parent
+        while parent is not None:
+            objects.add(parent)
+            parent = parent.parent
+    for obj in objects:
+        render_scene.collection.objects.link(obj)
+    render_scene.camera = cam
+    render_scene.frame_start, render_scene.frame_end = scene.frame_start, scene.frame_end
+    render_scene.render.fps, render_scene.render.fps_base = scene.render.fps, scene.render.fps_base
+    r = render_scene.render
+    r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
+    r.film_transparent = True
+    r.image_settings.file_format = 'PNG'
+    r.image_settings.color_mode = 'RGBA'
+    r.engine = engine
     if engine == 'CYCLES':
-        scene.cycles.device = 'CPU'
-        scene.cycles.samples = 8
-        scene.cycles.use_denoising = False
+        render_scene.cycles.device = 'CPU'
+        render_scene.cycles.samples = 8
+        render_scene.cycles.use_denoising = False
     else:
-        scene.display.shading.light = 'STUDIO'
-        scene.display.shading.color_type = 'MATERIAL'
+        render_scene.display.shading.light = 'STUDIO'
+        render_scene.display.shading.color_type = 'MATERIAL'
+    return render_scene
 
 
 def verification_job(context) -> jobs.Job:
     """The job of ``keypose.render_verification``: everything happens on the main thread."""
     from ..engine import results
     s = context.scene.keypose
-    result_file = Path(bpy.path.abspath(s.result_path))
+    from . import paths
+    result_file = paths.resolve(s.result_path)
     result = results.load(result_file) if result_file.exists() else None
     every, out_dir, engine = s.verify_every, s.output_dir, s.verify_engine
 
