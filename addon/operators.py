@@ -671,8 +671,8 @@ class KEYPOSE_OT_camera_from_truth(bpy.types.Operator, ImportHelper):
         from . import verify
         try:
             cam = verify.camera_from_file(context, self.filepath, self.which == 'REFERENCE', self.frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the boundary: one line, the scene as it was
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s = settings_of(context)
         if self.which == 'REFERENCE':

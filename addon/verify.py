@@ -94,8 +94,13 @@ def camera_from_file(context, path, reference: bool = True, frame: int = 0):
     s = context.scene.keypose
     start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else context.scene.frame_start
     name = "Keypose Reference Camera" if reference else "Keypose Main Camera"
-    return camera_from_krt(context, name, arrays[f"K{suffix}"], arrays[f"R{suffix}"], arrays[f"t{suffix}"],
-                           int(arrays["width"]), int(arrays["height"]), frame_start=start)
+    from . import safety
+    try:
+        with safety.undo_on_error(context):
+            return camera_from_krt(context, name, arrays[f"K{suffix}"], arrays[f"R{suffix}"], arrays[f"t{suffix}"],
+                                   int(arrays["width"]), int(arrays["height"]), frame_start=start)
+    except (EngineError, ValueError, TypeError) as exc:
+        raise EngineError(f"{path}: {exc}") from None
 
 
 def _render_size(camera, clip) -> tuple:
@@ -157,10 +162,9 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
             render_scene = bpy.data.scenes.get(render_name)
             if render_scene is None or bpy.data.objects.get(cam_name) is None:
                 raise EngineError("the reference camera was removed during the verification render")
-            render_scene.frame_set(first + row)
             raw = out / f"render_{row:05d}.png"
             render_scene.render.filepath = str(raw)
-            bpy.ops.render.render(write_still=True, scene=render_name)
+            _render_still(render_scene, first + row)
             render = cv2.imread(str(raw), cv2.IMREAD_UNCHANGED)
             if render is None:
                 raise EngineError(f"{raw}: the render was not written")
@@ -194,6 +198,15 @@ def render_verification(context, *, every: int = 10, out_dir=None, engine: str =
 
 
 RENDER_SCENE = "Keypose Verification"
+
+
+def _render_still(render_scene, frame: int) -> None:
+    """Render ``render_scene`` at ``frame`` to its filepath, as if it were the active scene
+    (the render operator's ``scene=`` argument alone keeps the active scene's frame)."""
+    view_layer = render_scene.view_layers[0]
+    with bpy.context.temp_override(scene=render_scene, view_layer=view_layer):
+        render_scene.frame_set(frame)
+        bpy.ops.render.render(write_still=True)
 
 
 def _verification_scene(scene, arm, cam, width: int, height: int, engine: str):

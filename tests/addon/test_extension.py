@@ -18,29 +18,33 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("extension")
-    versions = build_extension.pinned_versions()
+    newest = build_extension.blender_ranges()[-1]            # the range of the bpy wheel under test
     try:
-        build_extension.wheels_for("linux-x64", ROOT / "wheels", versions)
+        build_extension.wheels_for("linux-x64", ROOT / "wheels", newest.packages)
         download = False                                  # already there: no network needed
     except build_extension.BuildError:
         download = True
-    zips = build_extension.build(["linux-x64"], ROOT / "wheels", tmp / "dist", tmp / "stage", download=download)
+    zips = build_extension.build(["linux-x64"], ROOT / "wheels", tmp / "dist", tmp / "stage", download=download,
+                                 ranges=[newest.label])
     return tmp, zips
 
 
 def test_zip_holds_the_package_and_linux_wheels_only(built):
     _, zips = built
-    assert [z.name for z in zips] == ["keypose-0.1.0-linux_x64.zip"]
+    label = build_extension.blender_ranges()[-1].label
+    assert [z.name for z in zips] == [f"keypose-0.1.0-blender{label}-linux_x64.zip"]
     names = zipfile.ZipFile(zips[0]).namelist()
     assert "__init__.py" in names and "blender_manifest.toml" in names
-    assert "engine/skeleton.py" in names and "addon/operators.py" in names
+    assert "engine/skeleton.py" in names and "addon/operators.py" in names and "addon/exports.py" in names
     wheels = [n for n in names if n.endswith(".whl")]
     assert len(wheels) == 2 and all("manylinux" in w for w in wheels)
     assert not any("numpy" in n for n in wheels)
-    for left_out in ("tests/", "scenes/", "bench/", "addon/build_extension.py", "out/"):
+    for left_out in ("tests/", "scenes/", "bench/", "out/", *build_extension.NOT_SHIPPED):
         assert not any(n.startswith(left_out) for n in names), left_out
     manifest = zipfile.ZipFile(zips[0]).read("blender_manifest.toml").decode()
     assert 'platforms = ["linux-x64"]' in manifest
+    rng = build_extension.blender_ranges()[-1]
+    assert f'blender_version_min = "{rng.min}"' in manifest and f'blender_version_max = "{rng.max}"' in manifest
 
 
 def test_installs_enables_and_runs_in_a_headless_blender(built):

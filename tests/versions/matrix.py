@@ -71,6 +71,9 @@ def _run(cmd, log, **kw):
 def ensure_venv(version: dict, log: Path) -> Path:
     """The venv's python for one tested version, built on first use."""
     pins = venv_pins(version)
+    have = installed(Path(sys.executable))
+    if all(have.get(k) == v for k, v in pins.items() if k != "pytest"):
+        return Path(sys.executable)          # the project's own venv is this version (bpy 5.0.1)
     key = hashlib.sha1(json.dumps(pins, sort_keys=True).encode()).hexdigest()[:10]
     venv = CACHE / f"blender-{version['bpy']}-{key}"
     py = venv / "bin" / "python"
@@ -93,7 +96,7 @@ def ensure_venv(version: dict, log: Path) -> Path:
 
 def installed(py: Path) -> dict:
     code = ("import importlib.metadata as m, json; print(json.dumps({p: m.version(p) for p in "
-            "('bpy', 'numpy', 'scipy', 'opencv-python-headless')}))")
+            "('bpy', 'numpy', 'scipy', 'opencv-python-headless', 'pytest')}))")
     proc = subprocess.run([str(py), "-c", code], capture_output=True, text=True)
     return json.loads(proc.stdout) if proc.returncode == 0 else {}
 
