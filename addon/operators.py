@@ -170,8 +170,8 @@ class KEYPOSE_OT_add_setup_tracks(bpy.types.Operator):
         s = settings_of(context)
         try:
             w, h = tracks.clip_size(s.clip)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         frame = current_frame(context)
         s.setup_frame = frame
@@ -204,8 +204,8 @@ class KEYPOSE_OT_learn_subject(bpy.types.Operator):
             if image is None:
                 raise EngineError(f"{tracks.video_path(s.clip)}: frame {setup['frame']} cannot be decoded")
             model = stage("localise", "learn_head_feet")(image, setup)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         radius = getattr(model, "head_radius", None)
         extra = f" (head radius {radius:.1f} px)" if isinstance(radius, (int, float)) else ""
@@ -322,8 +322,8 @@ class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
         try:
             have = tracks.joints_at(s.clip, frame)
             fig = default_figure(tracks.read_setup(s.clip, s), tracks.clip_size(s.clip))
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         added = 0
         for j, name in enumerate(JOINT_NAMES):
@@ -356,8 +356,8 @@ class KEYPOSE_OT_propose_joints(bpy.types.Operator):
             src = open_frames(tracks.video_path(s.clip))
             out = stage("transfer", "propose")(frame, src, analysis, ann)
             have = tracks.joints_at(s.clip, frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         proposed = np.asarray(out[0] if isinstance(out, tuple) else out, float)  # (joints, confidence)
         n = 0
@@ -432,8 +432,8 @@ class KEYPOSE_OT_preview_lift(bpy.types.Operator):
     def execute(self, context):
         try:
             update_preview(context)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         return {'FINISHED'}
 
@@ -472,8 +472,8 @@ class KEYPOSE_OT_export_annotations(bpy.types.Operator, ExportHelper):
         try:
             ann = tracks.read_annotations(s.clip, s)
             backup = annotations.save(ann, self.filepath)
-        except (EngineError, OSError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, f"{self.filepath}: {jobs.describe(exc)}")
             return {'CANCELLED'}
         s.annotations_path = self.filepath
         self.report({'INFO'}, f"saved {len(ann.frames)} annotated frames to {self.filepath}"
@@ -498,8 +498,8 @@ class KEYPOSE_OT_import_annotations(bpy.types.Operator, ImportHelper):
         try:
             ann = annotations.load(self.filepath)
             tracks.write_annotations(s.clip, s, ann)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s.annotations_path = self.filepath
         self.report({'INFO'}, f"loaded {len(ann.frames)} annotated frames from {self.filepath}")
@@ -763,8 +763,8 @@ class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):
         try:
             data = results.load(abspath(s.result_path))
             results.save(self.filepath, **data)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         self.report({'INFO'}, f"wrote {self.filepath}")
         return {'FINISHED'}
