@@ -7,7 +7,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv browser test test-engine demo bench scene extension clean
+.PHONY: venv browser test test-engine test-blender-versions demo bench scene extension clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,13 @@ test: $(STAMP) browser
 
 test-engine: $(STAMP)
 	$(PY) -m pytest -q tests/engine
+
+# The Blender version matrix (4.2 LTS, 4.4, 4.5 LTS, 5.0): a venv per bpy wheel in
+# ~/.cache/keypose/ (built once, under nice), the range's zip installed and enabled, the
+# workflow and export round-trip tests on each. Too long for CI (BENCHMARKS.md): run it
+# before each release.
+test-blender-versions: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m tests.versions.matrix
 
 demo: $(STAMP)
 	$(PY) -m addon.demo --out out/demo

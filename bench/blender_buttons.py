@@ -115,7 +115,7 @@ def roundtrip(result_path: Path, work: Path) -> dict:
         if fmt == "bvh":
             bpy.ops.import_anim.bvh(filepath=str(path), frame_start=1)
         else:
-            bpy.ops.import_scene.fbx(filepath=str(path))
+            bpy.ops.import_scene.fbx(filepath=str(path), anim_offset=0.0)   # its default shifts by 1 frame
         obj = next(o for o in bpy.data.objects if o.type == 'ARMATURE' and o.name not in before)
         heads = {b.name: [] for b in obj.pose.bones}
         tails = {b.name: [] for b in obj.pose.bones}
@@ -137,12 +137,14 @@ def roundtrip(result_path: Path, work: Path) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--result", type=Path, help="only the round trip, of this result.npz")
+    parser.add_argument("--keep", type=Path, help="work in this folder and keep it")
     args = parser.parse_args(argv)
-    scene_dir = scene(args.frames)
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        rows = walk_panel(scene_dir, work)
-        errors = roundtrip(work / "result.npz", work)
+        work = args.keep or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        rows = [] if args.result else walk_panel(scene(args.frames), work)
+        errors = roundtrip(args.result or work / "result.npz", work)
     print("\n| button | s |\n|---|---|")
     for label, sec in rows:
         print(f"| {label} | {sec:.2f} |")

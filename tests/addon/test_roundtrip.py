@@ -74,15 +74,16 @@ def test_fbx_reimports_one_take_and_every_joint_within_a_millimetre(keyed, tmp_p
     assert bpy.ops.keypose.export_fbx(filepath=str(path)) == {'FINISHED'}
     assert {a.name for a in bpy.data.actions} == actions_before       # nothing left behind
     before = {o.name for o in bpy.data.objects}
-    bpy.ops.import_scene.fbx(filepath=str(path), axis_forward='-Z', axis_up='Y')
+    # Blender's FBX importer shifts animation by its "Animation Offset" (1 frame by default);
+    # at 0 the file's times land on the frames they were exported from.
+    bpy.ops.import_scene.fbx(filepath=str(path), axis_forward='-Z', axis_up='Y', anim_offset=0.0)
     (obj,) = _new_armatures(before)
     new_actions = [a for a in bpy.data.actions if a.name not in actions_before]
     assert len(new_actions) == 1, [a.name for a in new_actions]        # one take: the motion
     names = {b.name for b in obj.data.bones}
     for leaf in ("neck-head", "r_elbow-r_wrist", "l_knee-l_ankle"):
         assert f"{leaf}_end" in names                                   # leaf bones kept
-    frame0 = int(round(new_actions[0].frame_range[0]))
-    got = imported_joints(obj, frame0 + np.arange(len(want)))
+    got = imported_joints(obj, np.arange(1, len(want) + 1))
     err = exportmath.position_errors(got, want)
     assert err.max() < 1 * MM, err.max()
     body = [o for o in bpy.data.objects if o.name not in before and o.type == 'MESH']
@@ -114,3 +115,37 @@ def test_file_menus_hold_the_exports_and_the_import(kp):
     for idname in list(menus.EXPORTS) + list(menus.IMPORTS):
         group, name = idname.split(".")
         assert hasattr(getattr(bpy.ops, group), name)        # every entry names a registered operator
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["bvh", "fbx"])
+def test_export_follows_a_moving_main_camera(clip, truth, scene_dir, tmp_path, fmt):
+    """The file holds what Blender shows: the armature parented to the panning, zooming main camera."""
+    from tests.addon.test_scene_untouched import orthographic_result
+    assert bpy.ops.keypose.camera_from_truth(filepath=str(scene_dir / "truth.npz"), which='MAIN') == {'FINISHED'}
+    result = orthographic_result(truth)
+    # fixed limb lengths, as the 3D stage returns (the scene's skinned joints vary by a few %,
+    # which a bone stretch shows in Blender but BVH offsets cannot carry)
+    x = result["joints_3d"]
+    d = x[:, skeleton.LINKS[:, 1]] - x[:, skeleton.LINKS[:, 0]]
+    lengths = np.median(np.linalg.norm(d, axis=2), axis=0)
+    for k, (p, c) in enumerate(skeleton.LINKS):
+        x[:, c] = x[:, p] + lengths[k] * d[:, k] / np.linalg.norm(d[:, k], axis=1, keepdims=True)
+    path = results.save(tmp_path / "result.npz", **result)
+    assert bpy.ops.keypose.load_result(filepath=str(path)) == {'FINISHED'}
+    src = bpy.data.objects[armature.ARMATURE_NAME]
+    frames = np.arange(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1)
+    shown = []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f))
+        shown.append(armature.joint_world_positions(src))
+    out = tmp_path / f"motion.{fmt}"
+    assert getattr(bpy.ops.keypose, f"export_{fmt}")(filepath=str(out)) == {'FINISHED'}
+    before = {o.name for o in bpy.data.objects}
+    if fmt == "bvh":
+        bpy.ops.import_anim.bvh(filepath=str(out), frame_start=int(frames[0]))
+    else:
+        bpy.ops.import_scene.fbx(filepath=str(out), anim_offset=0.0)
+    (obj,) = _new_armatures(before)
+    err = exportmath.position_errors(imported_joints(obj, frames), np.array(shown))
+    assert err.max() < 1 * MM, err.max()
