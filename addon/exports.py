@@ -125,8 +125,9 @@ def _body_copy(context, src, rig, rest):
 def export_rig(context, src, forward: str, up: str):
     """Temporary rig of ``src`` in the file's axes over the scene's frame range; removed after.
 
-    Yields ``(rig, body or None)``; the rig's object matrix maps the file's axes into the
-    world, so exporters that apply object transforms (FBX) see the motion where it is.
+    Yields ``(rig, body or None, stretch)``; the rig's object matrix maps the file's axes
+    into the world, so exporters that apply object transforms (FBX) see the motion where it
+    is; ``stretch`` is the largest bone scale change (0 for a result of the 3D stage).
     """
     scene, view_layer = context.scene, context.view_layer
     to_world = exportmath.axis_matrix(forward, up)
@@ -138,6 +139,7 @@ def export_rig(context, src, forward: str, up: str):
     made = []
     try:
         world, bases = evaluated_bases(context, src, frames)
+        stretch = max(float(np.abs(np.linalg.norm(b[:, :3, :3], axis=1) - 1.0).max()) for b in bases.values())
         rig, rest = _build_rig(context, src, to_file)
         made.append(rig)
         m = np.eye(4)
@@ -153,7 +155,7 @@ def export_rig(context, src, forward: str, up: str):
         for o in made:
             o.select_set(True)
         view_layer.objects.active = rig
-        yield rig, body
+        yield rig, body, stretch
     finally:
         for o in reversed(made):
             data = o.data
@@ -171,24 +173,28 @@ def export_rig(context, src, forward: str, up: str):
 
 
 def export_bvh(context, filepath, name: str = armature.ARMATURE_NAME, *, axis_forward: str = "-Z",
-               axis_up: str = "Y") -> Path:
+               axis_up: str = "Y", warn=None) -> Path:
     """The armature's evaluated motion over the scene's frame range as BVH (io_anim_bvh).
 
     ``axis_forward``/``axis_up`` are the file's axes, as Blender's BVH importer names them
-    (Y up, -Z forward by default, what other programs expect).
+    (Y up, -Z forward by default, what other programs expect).  ``warn(message)`` hears of
+    stretched bones, which BVH's fixed offsets cannot carry.
     """
     import addon_utils
     addon_utils.enable("io_anim_bvh", default_set=False)
     src = _armature(name)
     scene = context.scene
-    with export_rig(context, src, axis_forward, axis_up):
+    with export_rig(context, src, axis_forward, axis_up) as (_rig, _body, stretch):
         bpy.ops.export_anim.bvh(filepath=str(filepath), frame_start=scene.frame_start, frame_end=scene.frame_end,
                                 rotate_mode='NATIVE', root_transform_only=True)
+    if stretch > 1e-4 and warn is not None:
+        warn(f"bones are stretched by up to {100 * stretch:.1f}% (a result with varying limb "
+                            "lengths): BVH offsets are fixed, so the file keeps the rest lengths")
     return Path(filepath)
 
 
 def export_fbx(context, filepath, name: str = armature.ARMATURE_NAME, *, axis_forward: str = "-Z",
-               axis_up: str = "Y") -> Path:
+               axis_up: str = "Y", warn=None) -> Path:
     """The armature and its body with the evaluated motion as one FBX take (io_scene_fbx),
     leaf bones kept so importers know where the head, wrists and ankles end."""
     import addon_utils

@@ -714,7 +714,8 @@ class _ExportArmature(ExportHelper):
         from . import exports
         try:
             getattr(exports, self.export_name)(context, self.filepath, axis_forward=self.axis_forward,
-                                               axis_up=self.axis_up)
+                                               axis_up=self.axis_up,
+                                               warn=lambda message: self.report({'WARNING'}, message))
         except Exception as exc:  # the boundary: one line, the temporary export rig is already gone
             self.report({'ERROR'}, f"{self.filepath}: {jobs.describe(exc)}")
             return {'CANCELLED'}

@@ -149,3 +149,15 @@ def test_export_follows_a_moving_main_camera(clip, truth, scene_dir, tmp_path, f
     (obj,) = _new_armatures(before)
     err = exportmath.position_errors(imported_joints(obj, frames), np.array(shown))
     assert err.max() < 1 * MM, err.max()
+
+
+def test_bvh_of_stretched_bones_says_what_it_cannot_carry(kp, tmp_path):
+    result = constructed_result(n=12, seed=4)
+    result["joint_names"] = np.array(skeleton.JOINT_NAMES)
+    result["joints_3d"][6:, skeleton.JOINT_INDEX["l_wrist"]] += 0.05       # the forearm grows
+    bpy.context.scene.frame_start = 1
+    assert bpy.ops.keypose.load_result(filepath=str(results.save(tmp_path / "r.npz", **result))) == {'FINISHED'}
+    from keypose.addon import exports
+    heard = []
+    exports.export_bvh(bpy.context, tmp_path / "s.bvh", warn=heard.append)
+    assert heard and "stretched" in heard[0] and (tmp_path / "s.bvh").exists()
