@@ -79,6 +79,9 @@ def test_a_weak_perspective_result_is_stood_where_the_main_camera_sees_the_perso
                   principal_point=K[0, :2, 2])
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = int(truth["width"]), int(truth["height"])
+    # the person's height as the user gives it: the one the result's own limbs imply (metres)
+    from keypose.engine.placement import result_height
+    scene.keypose.subject_height = result_height(relative)
     obj = operators.key_result(bpy.context, result)
     height = np.ptp(truth["joints_world"][0, :, 2])
     n = len(truth["joints_world"])
