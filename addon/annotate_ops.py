@@ -91,8 +91,8 @@ class KEYPOSE_OT_add_joint_markers(bpy.types.Operator):
         try:
             have = tracks.joints_at(s.clip, frame)
             fig = default_figure(tracks.read_setup(s.clip, s), tracks.clip_size(s.clip))
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         added = 0
         for j, name in enumerate(JOINT_NAMES):
@@ -204,8 +204,8 @@ class KEYPOSE_OT_preview_lift(bpy.types.Operator):
     def execute(self, context):
         try:
             update_preview(context)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         return {'FINISHED'}
 
@@ -244,8 +244,8 @@ class KEYPOSE_OT_export_annotations(bpy.types.Operator, ExportHelper):
         try:
             ann = tracks.read_annotations(s.clip, s)
             backup = annotations.save(ann, self.filepath)
-        except (EngineError, OSError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, f"{self.filepath}: {jobs.describe(exc)}")
             return {'CANCELLED'}
         s.annotations_path = self.filepath
         self.report({'INFO'}, f"saved {len(ann.frames)} annotated frames to {self.filepath}"
@@ -270,8 +270,8 @@ class KEYPOSE_OT_import_annotations(bpy.types.Operator, ImportHelper):
         try:
             ann = annotations.load(self.filepath)
             tracks.write_annotations(s.clip, s, ann)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s.annotations_path = self.filepath
         self.report({'INFO'}, f"loaded {len(ann.frames)} annotated frames from {self.filepath}")

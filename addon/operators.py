@@ -13,8 +13,8 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, IntProperty, StringProperty
-from bpy_extras.io_utils import ExportHelper, ImportHelper
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper, orientation_helper
 
 from . import armature, jobs, tracks
 from ..engine import EngineError
@@ -78,8 +78,8 @@ class KEYPOSE_OT_add_setup_tracks(bpy.types.Operator):
         s = settings_of(context)
         try:
             w, h = tracks.clip_size(s.clip)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         frame = current_frame(context)
         s.setup_frame = frame
@@ -194,6 +194,12 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     to the weak-perspective depth that camera implies; callers that place it themselves
     (the batch, aligned to a truth) pass ``place=False``.
     """
+    from . import safety
+    with safety.undo_on_error(context):       # a failure leaves no half-built skeleton behind
+        return _key_result(context, result, mode=mode, matrix=matrix, place=place, report=report)
+
+
+def _key_result(context, result: dict, *, mode, matrix, place, report):
     from ..runner import posemath
     s = getattr(context.scene, "keypose", None)
     parent = None
@@ -202,8 +208,11 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     clip = s.clip if s is not None else None
     start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
     if place and parent is not None and "scale" in result:
-        # The result's depth is only relative: stand it where the main camera sees the person,
-        # so a reference camera looking at the person sees the armature too (Verify).
+        # The result's depth is only relative: at the subject's metric height, stand it where
+        # the main camera sees the person, so a reference camera sees the armature too (Verify).
+        from ..engine.placement import to_subject_height
+        height = s.subject_height if s is not None else 1.75
+        result = to_subject_height(result, height)
         result = dict(result, joints_3d=_placed_in_camera(context, parent, result, start))
     lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
     if worst > 1e-6:
@@ -215,9 +224,14 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
 
 
 def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
-    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame."""
+    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame.
+
+    The intrinsics are the camera's lens and sensor over the clip's own pixel size (the
+    result's pixels), never the scene's render size.
+    """
     from ..runner import posemath
-    from ..runner.summary import place_in_camera
+    from . import anim_compat
+    from ..engine.placement import place_in_camera
     n = len(result["joints_3d"])
     cam = camera.data
     frames = start + np.arange(n)
@@ -225,14 +239,23 @@ def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
     anim = cam.animation_data
     curve = None
     if anim is not None and anim.action is not None:
-        from . import anim_compat
         curve = anim_compat.fcurves_for(anim.action, cam).find("lens", 0)
     if curve is not None:
         lens = np.array([curve.evaluate(float(f)) for f in frames])
-    render = context.scene.render
-    K = posemath.intrinsics_from_blender(lens, cam.sensor_width, cam.shift_x, cam.shift_y,
-                                         render.resolution_x, render.resolution_y)
+    width, height = _image_size(context, camera)
+    K = posemath.camera_intrinsics(lens, cam.sensor_width, cam.sensor_height, cam.sensor_fit,
+                                   cam.shift_x, cam.shift_y, width, height)
     return place_in_camera(result, K)
+
+
+def _image_size(context, camera) -> tuple:
+    """Pixel size of the main camera's images: the clip's, else the one the camera was built for."""
+    s = getattr(context.scene, "keypose", None)
+    if s is not None and s.clip is not None:
+        return tracks.clip_size(s.clip)
+    if "keypose_width" in camera:
+        return int(camera["keypose_width"]), int(camera["keypose_height"])
+    raise EngineError(f"camera {camera.name}: unknown image size; pick the clip first (Keypose > Clip)")
 
 
 def _cv_axes() -> np.ndarray:
@@ -258,9 +281,12 @@ class KEYPOSE_OT_load_result(bpy.types.Operator, ImportHelper):
         s = settings_of(context)
         try:
             result = results.load(self.filepath)
+            if s.clip is not None:
+                from ..engine.placement import check_fits_clip
+                check_fits_clip(result, *tracks.clip_size(s.clip), s.clip.frame_duration, source=self.filepath)
             key_result(context, result, mode=s.key_mode, report=self.report)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the boundary: one line, the scene as it was
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s.result_path = self.filepath
         return {'FINISHED'}
@@ -313,8 +339,8 @@ class KEYPOSE_OT_camera_from_truth(bpy.types.Operator, ImportHelper):
         from . import verify
         try:
             cam = verify.camera_from_file(context, self.filepath, self.which == 'REFERENCE', self.frame)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the boundary: one line, the scene as it was
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         s = settings_of(context)
         if self.which == 'REFERENCE':
@@ -355,15 +381,19 @@ class _ExportArmature(ExportHelper):
     def execute(self, context):
         from . import exports
         try:
-            getattr(exports, self.export_name)(context, self.filepath)
-        except (EngineError, RuntimeError) as exc:
-            self.report({'ERROR'}, f"{self.filepath}: {exc}")
+            getattr(exports, self.export_name)(context, self.filepath, axis_forward=self.axis_forward,
+                                               axis_up=self.axis_up,
+                                               warn=lambda message: self.report({'WARNING'}, message))
+        except Exception as exc:  # the boundary: one line, the temporary export rig is already gone
+            self.report({'ERROR'}, f"{self.filepath}: {jobs.describe(exc)}")
             return {'CANCELLED'}
+        self.report({'INFO'}, f"wrote {self.filepath} ({self.axis_up} up, {self.axis_forward} forward)")
         return {'FINISHED'}
 
 
+@orientation_helper(axis_forward='-Z', axis_up='Y')
 class KEYPOSE_OT_export_bvh(_ExportArmature, bpy.types.Operator):
-    """Export the keyed armature as BVH (Blender's bundled exporter)"""
+    """Export the keyed armature's motion as BVH (Blender's bundled exporter; Y up by default)"""
     bl_idname = "keypose.export_bvh"
     bl_label = "Export BVH"
     filename_ext = ".bvh"
@@ -371,8 +401,9 @@ class KEYPOSE_OT_export_bvh(_ExportArmature, bpy.types.Operator):
     export_name = "export_bvh"
 
 
+@orientation_helper(axis_forward='-Z', axis_up='Y')
 class KEYPOSE_OT_export_fbx(_ExportArmature, bpy.types.Operator):
-    """Export the keyed armature and body as FBX (Blender's bundled exporter)"""
+    """Export the keyed armature and body as FBX, one take (Blender's bundled exporter; Y up by default)"""
     bl_idname = "keypose.export_fbx"
     bl_label = "Export FBX"
     filename_ext = ".fbx"
@@ -401,8 +432,8 @@ class KEYPOSE_OT_export_result(bpy.types.Operator, ExportHelper):
         try:
             data = results.load(abspath(s.result_path))
             results.save(self.filepath, **data)
-        except EngineError as exc:
-            self.report({'ERROR'}, str(exc))
+        except Exception as exc:  # the operator boundary: one line, never a traceback
+            self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}
         self.report({'INFO'}, f"wrote {self.filepath}")
         return {'FINISHED'}

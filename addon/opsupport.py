@@ -57,7 +57,9 @@ def current_frame(context) -> int:
 
 
 def abspath(path: str) -> Path:
-    return Path(bpy.path.abspath(path)).resolve()
+    """A setting's path; ``//`` of an unsaved file goes to a temporary folder (addon/paths.py)."""
+    from . import paths
+    return paths.resolve(path)
 
 
 def _setup_or_error(clip, settings) -> dict:
