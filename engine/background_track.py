@@ -4,10 +4,10 @@
 Per frame the person's box (dilated) is masked out.  Corners detected on an *anchor* frame
 (``cv2.goodFeaturesToTrack``) are tracked frame to frame by pyramidal Lucas-Kanade
 (forward-backward checked), and the homography anchor -> frame is fitted robustly to the
-anchor's own corners (``cv2.findHomography``, RANSAC): each frame is measured against the
-anchor directly, so tracking errors do not add up from frame to frame.  Where too few corners
-survive (a flat court with only lines), an intensity alignment against the anchor
-(``cv2.findTransformECC``, homography, masked) uses every line pixel instead.  The anchor moves
+anchor's own corners (``cv2.findHomography``, RANSAC); that starts an intensity alignment
+against the anchor (``cv2.findTransformECC``, homography, masked), which uses every line pixel
+and so also holds on a flat court whose few corners slide along its lines.  Each frame is
+measured against the anchor directly, so errors do not add up from frame to frame.  The anchor moves
 on (to the current frame, already placed) when its corners thin out or the intensity alignment
 weakens, which is the only place drift enters.
 """
@@ -20,7 +20,7 @@ from .progress import report
 
 MAX_WIDTH = 640
 """Frames wider than this are tracked at this width (the homographies are rescaled)."""
-ECC_WIDTH = 320
+ECC_WIDTH = 640
 """Width of the intensity alignment (its cost grows with the pixel count)."""
 BOX_DILATE = 0.25
 """The person's box grows by this share of its size on each side before masking."""
@@ -35,6 +35,10 @@ MIN_CORRELATION = 0.6
 REANCHOR_CORRELATION = 0.85
 """Intensity alignment below this correlation moves the anchor on."""
 MAX_CORNERS = 300
+MAX_STEP = 0.05
+"""Largest background motion between consecutive frames, share of the image width: a
+homography implying more (RANSAC on corners sliding along lines, an alignment caught on the
+next line of a court) is rejected."""
 
 
 def background_mask(shape, box, scale=1.0, dilate=BOX_DILATE) -> np.ndarray:
@@ -111,6 +115,15 @@ def _track(anchor, prev_gray, gray, mask):
     anchor.alive[idx[~good]] = False
 
 
+def _shift(Ha, Hb, shape) -> float:
+    """Median distance (px) between where two homographies send a grid of the image."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h:32, 0:w:32]
+    p = np.c_[xs.ravel(), ys.ravel(), np.ones(xs.size)]
+    qa, qb = p @ Ha.T, p @ Hb.T
+    return float(np.median(np.linalg.norm(qa[:, :2] / qa[:, 2:] - qb[:, :2] / qb[:, 2:], axis=1)))
+
+
 def _from_corners(anchor):
     idx = np.flatnonzero(anchor.alive)
     if len(idx) < MIN_TRACKS:
@@ -181,11 +194,21 @@ def measure_homographies(source, boxes, progress=None):
             anchor, prev_gray = _Anchor(i, np.eye(3), gray, small, mask, small_mask), gray
             continue
         _track(anchor, prev_gray, gray, mask)
-        H_ai, rho = _from_corners(anchor), 1.0
+        corners = _from_corners(anchor)
+        step = MAX_STEP * gray.shape[1]
+        if corners is not None and _shift(corners, anchor.H_last, gray.shape) > step:
+            corners = None
+        last = anchor.H_last
+        if corners is not None:
+            anchor.H_last = corners
+        # Corners alone slide along the lines of a flat court (aperture): the intensity
+        # alignment, started from them, has the last word.
+        H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc)
+        if H_ai is None or rho < MIN_CORRELATION or _shift(H_ai, last, gray.shape) > step:
+            H_ai, rho = corners, 1.0
+        anchor.H_last = last
         if H_ai is None:
-            H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc)
-        if H_ai is None or rho < MIN_CORRELATION:
-            reasons[i] = f"background not aligned (intensity correlation {rho:.2f})"
+            reasons[i] = f"background not aligned (intensity correlation {rho:.2f}, too few corners)"
             continue
         H[i] = H_ai @ anchor.H0
         H[i] /= H[i][2, 2]

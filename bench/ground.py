@@ -1,0 +1,175 @@
+"""Benchmark of grounded motion (issue 13): camera motion, foot skate, penetration, world path.
+
+Runs by hand, prints figures (no assertions)::
+
+    nice .venv/bin/python -m bench.ground --scene out/scenes/cmu_002_07_300
+
+Inputs stand in for the earlier stages as ``bench/reconstruct.py``'s "noisy" case does: the
+scene's truth 2D + 2 px noise on every frame, keyframes from the greedy selection on truth 2D
+poses, the simulated annotator on them, the lsq refinement; the person's box per frame is the
+truth 2D joints' box (the localisation's ``bbox`` in the product).  The camera is estimated from
+the rendered frames.  Figures:
+
+* camera: rotation error (degrees) of ``R_i R_0^T`` against the truth's, focal error of
+  ``f_i / f_0`` (relative zoom, "after aligning the first frame") and of ``f_0`` itself;
+* foot skate: mean speed (mm per frame) of a foot in the world on frames where the truth's
+  foot is in contact (within 5 cm of its lowest height and slower than 0.2 m/s); "today" is
+  the reconstruction as it stands (camera frame, no camera motion, pelvis fixed), then the
+  world placement without contact, then with;
+* penetration: the lowest foot point below the estimated ground (cm), and the share of frames
+  with a foot more than 2 cm below; world trajectory: pelvis path error after one similarity
+  alignment of the whole sequence (median, m); world-aligned MPJPE (all joints, same
+  alignment, mm); PA-MPJPE and sequence MPJPE of ``joints_3d`` (unchanged by the world solve).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ROOT_DIR = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT_DIR))
+
+from bench.reconstruct import keyframe_sets  # noqa: E402
+from engine import annotate_sim, metrics  # noqa: E402
+from engine import camera_motion as cm  # noqa: E402
+from engine.contact import FEET  # noqa: E402
+from engine.frames import open_frames  # noqa: E402
+from engine.ground import metres_per_unit, world_arrays  # noqa: E402
+from engine.reconstruct import reconstruct  # noqa: E402
+from engine.skeleton import J, ROOT  # noqa: E402
+
+CONTACT_HEIGHT, CONTACT_SPEED = 0.05, 0.2
+
+
+def truth_contact(truth) -> np.ndarray:
+    """(N, 2) the truth's feet in contact: within 5 cm of their lowest height, slower than 0.2 m/s."""
+    fps = float(truth["fps"])
+    feet = truth["joints_world"][:, list(FEET)]
+    v = np.zeros(feet.shape[:2])
+    v[1:] = np.linalg.norm(np.diff(feet, axis=0), axis=-1) * fps
+    v[0] = v[1]
+    height = feet[..., 2] - feet[..., 2].min(axis=0)
+    return (height < CONTACT_HEIGHT) & (v < CONTACT_SPEED)
+
+
+def skate_mm(world_feet, contact) -> float:
+    """Mean frame-to-frame motion (mm) of the feet over frame pairs both in contact."""
+    both = contact[1:] & contact[:-1]
+    d = np.linalg.norm(np.diff(world_feet, axis=0), axis=-1)
+    return float(d[both].mean() * 1000) if both.any() else float("nan")
+
+
+def similarity(src, dst):
+    """Umeyama similarity (s, R, t) with ``dst ~ s R src + t`` (points (M, 3))."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()
+    return s, R, mu_d - s * R @ mu_s
+
+
+def camera_figures(est, truth) -> dict:
+    Rt = truth["R"] @ np.transpose(truth["R"][0])
+    Re = est.R @ est.R[0].T
+    err = np.degrees(Rotation.from_matrix(np.transpose(Re, (0, 2, 1)) @ Rt).magnitude())
+    ft = truth["K"][:, 0, 0]
+    zoom_err = np.abs((est.focal_px / est.focal_px[0]) / (ft / ft[0]) - 1) * 100
+    return {"camera_rotation_err_median_deg": float(np.median(err)),
+            "camera_rotation_err_max_deg": float(err.max()),
+            "camera_truth_rotation_max_deg": float(np.degrees(Rotation.from_matrix(Rt).magnitude()).max()),
+            "camera_zoom_err_median_pct": float(np.median(zoom_err)),
+            "camera_zoom_err_max_pct": float(zoom_err.max()),
+            "camera_truth_zoom_range_pct": float(100 * (ft.max() / ft.min() - 1)),
+            "camera_f0_err_pct": float(100 * (est.focal_px[0] / ft[0] - 1)),
+            "camera_focal_source": est.focal_source,
+            "camera_flagged_frames": int(est.flagged.sum()),
+            "camera_model_residual_px": float(np.nanmedian(est.residual_px))}
+
+
+def world_figures(tag, world, truth, contact_true) -> dict:
+    jw = world["joints_world"]
+    feet = jw[:, list(FEET)]
+    s, R, t = similarity(jw[:, ROOT], truth["joints_world"][:, ROOT])
+    aligned = s * jw @ R.T + t
+    path_err = np.linalg.norm(aligned[:, ROOT] - truth["joints_world"][:, ROOT], axis=-1)
+    wa = np.linalg.norm(aligned - truth["joints_world"], axis=-1).mean(axis=1)
+    ankle = world["ankle_height"]
+    below = feet[..., 2] - ankle
+    return {f"{tag}_skate_mm_per_frame": skate_mm(feet, contact_true),
+            f"{tag}_lowest_foot_below_ground_cm": float(-100 * min(0.0, below.min())),
+            f"{tag}_frames_foot_2cm_below_pct": float(100 * (below < -0.02).any(axis=1).mean()),
+            f"{tag}_pelvis_path_err_median_m": float(np.median(path_err)),
+            f"{tag}_wa_mpjpe_mm": float(1000 * np.mean(wa)),
+            f"{tag}_similarity_scale": float(s)}
+
+
+def _reconstruction(truth, seed=0):
+    fps = float(truth["fps"])
+    x2 = truth["joints_2d"]
+    rng = np.random.default_rng(seed)
+    sigma = annotate_sim.noise_scale(truth["width"], truth["height"], 2.0)
+    noisy = x2 + rng.normal(scale=sigma, size=x2.shape)
+    ks = keyframe_sets(x2, fps)
+    frames = np.union1d(ks["upper"].frames, ks["lower"].frames)
+    ann = annotate_sim.simulate(truth, frames, sigma_px=2.0, seed=seed)
+    return reconstruct(noisy, np.ones((len(x2), J)), ks, ann, solver="lsq", fps=fps)
+
+
+def run(scene=None) -> dict:
+    scene = Path(scene or ROOT_DIR / "out/scenes/cmu_002_07_300")
+    truth = dict(np.load(scene / "truth.npz"))
+    fps = float(truth["fps"])
+    height_m = float(truth.get("person_height", 1.75))
+    figs = {"frames": int(len(truth["joints_2d"])), "person_height_m": height_m}
+    x2 = truth["joints_2d"]
+    boxes = np.c_[np.nanmin(x2, axis=1), np.nanmax(x2, axis=1)]
+    t0 = time.perf_counter()
+    cache = ROOT_DIR / "out" / "ground" / f"{scene.name}.camera.npz"
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    est = cm.estimate_camera_motion(open_frames(scene / "main"), boxes, cache=cache)
+    figs["camera_s_per_frame"] = (time.perf_counter() - t0) / len(x2)
+    figs.update(camera_figures(est, truth))
+    res = _reconstruction(truth)
+    contact_true = truth_contact(truth)
+    figs["truth_contact_share"] = float(contact_true.mean())
+    # Today: the camera-frame reconstruction in metres, pelvis fixed, no camera motion.
+    k = metres_per_unit(res["limb_lengths"], height_m)
+    today = k * (res["joints_3d"] - res["joints_3d"][:, ROOT:ROOT + 1])
+    figs["today_skate_mm_per_frame"] = skate_mm(today[:, list(FEET)], contact_true)
+    for tag, use in (("nocontact", False), ("contact", True)):
+        t0 = time.perf_counter()
+        world = world_arrays(res, est, fps, height_m, use_contact=use)
+        figs[f"{tag}_s"] = time.perf_counter() - t0
+        world["ankle_height"] = 0.039 * height_m
+        figs.update(world_figures(tag, world, truth, contact_true))
+        if use:
+            c = world["contact"]
+            figs["contact_precision"] = float((c & contact_true).sum() / max(1, c.sum()))
+            figs["contact_recall"] = float((c & contact_true).sum() / max(1, contact_true.sum()))
+    cam = truth["joints_cam"]
+    figs["pa_mpjpe_mm"] = float(np.nanmean(metrics.pa_mpjpe(res["joints_3d"], cam)))
+    g = metrics.global_scale(res["joints_3d"], cam)
+    figs["seq_mpjpe_mm"] = float(np.nanmean(metrics.mpjpe_scaled(res["joints_3d"], cam, g)))
+    return figs
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", nargs="+", default=[str(ROOT_DIR / "out/scenes/cmu_002_07_300")])
+    args = ap.parse_args(argv)
+    for s in args.scene:
+        print(f"scene {s}")
+        for k, v in run(s).items():
+            print(f"  {k:<40s} {v:.4g}" if isinstance(v, float) else f"  {k:<40s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
