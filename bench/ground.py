@@ -18,8 +18,8 @@ the rendered frames.  Figures:
   world placement without contact, then with;
 * penetration: the lowest foot point below the estimated ground (cm), and the share of frames
   with a foot more than 2 cm below; world trajectory: pelvis path error after one similarity
-  alignment of the whole sequence (median, m); world-aligned MPJPE (all joints, same
-  alignment, mm); PA-MPJPE and sequence MPJPE of ``joints_3d`` (unchanged by the world solve).
+  alignment of the whole sequence on all joints (median, m); world-aligned MPJPE (all joints,
+  same alignment, mm); PA-MPJPE and sequence MPJPE of ``joints_3d`` (unchanged by the world solve).
 """
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def camera_figures(est, truth) -> dict:
 def world_figures(tag, world, truth, contact_true) -> dict:
     jw = world["joints_world"]
     feet = jw[:, list(FEET)]
-    s, R, t = similarity(jw[:, ROOT], truth["joints_world"][:, ROOT])
+    s, R, t = similarity(jw.reshape(-1, 3), truth["joints_world"].reshape(-1, 3))
     aligned = s * jw @ R.T + t
     path_err = np.linalg.norm(aligned[:, ROOT] - truth["joints_world"][:, ROOT], axis=-1)
     wa = np.linalg.norm(aligned - truth["joints_world"], axis=-1).mean(axis=1)

@@ -206,7 +206,7 @@ def _interpolate(R, f, ok):
 
 
 def _cache_key(source, boxes, focal_px) -> str:
-    path = Path(getattr(source, "path", ""))
+    path = Path(getattr(source, "path", "")).resolve()
     try:
         stamp = path.stat().st_mtime if path.is_file() else max(
             (f.stat().st_mtime for f in path.iterdir()), default=0.0)

@@ -44,6 +44,12 @@ STILL_SIGMA = 0.003
 """A planted foot's frame-to-frame motion allowed, m."""
 PLANE_SIGMA = 0.01
 """A contact foot's distance from the plane allowed, m."""
+LATERAL_PX = 2.0
+"""The pelvis may leave its pixel's ray by this much in the image (px, 1 sigma)."""
+SPEED_WINDOW_S = 0.1
+"""Foot speeds for contact are displacements over +-this, so pixel noise is not speed."""
+FLOOR_SIGMA = 0.002
+"""A foot found below the plane is pulled onto it this firmly (m)."""
 NORMAL_SPREAD = 1.0
 """Contact feet must spread this far (m, second principal axis) to refit the plane's normal."""
 
@@ -127,66 +133,93 @@ def _rows(n_unknowns):
     return add, build
 
 
-def solve_depths(a, b, Z0, contact, normal, fps, iterations=4):
-    """Pelvis depths and the ankle plane offset ``h`` (``normal . x = h``), least squares.
+def solve_root(a, b, Z0, R, focal_px, contact, normal, fps, iterations=8):
+    """Pelvis positions and the ankle plane offset ``h`` (``normal . x = h``), least squares.
+
+    Unknowns: the pelvis ``T_i`` (3,) in camera 0's frame per frame, and ``h``.  Rows: the
+    pelvis on its pixel's ray (``LATERAL_PX`` in the image), its depth from the scale
+    (``DEPTH_SIGMA``), smooth motion (``ACCEL_SIGMA``), a contact foot ``T_i + b_if`` still from
+    frame to frame (``STILL_SIGMA``) and on the plane (``PLANE_SIGMA``), and every foot below
+    the plane pulled onto it (rows added while any is, ``iterations`` rounds).
 
     Parameters
     ----------
     a, b, Z0 : see :func:`place`
+    R : ndarray of shape (N, 3, 3)
+    focal_px : ndarray of shape (N,)
     contact : ndarray of shape (N, 2) bool
     normal : array_like of shape (3,)
         Unit up normal of the ground in camera 0's frame.
     fps : float
-    iterations : int
-        Rounds of adding rows for feet below the plane.
 
     Returns
     -------
-    Z : ndarray of shape (N,)
+    T : ndarray of shape (N, 3)
     h : float
     """
     n = len(Z0)
     nrm = np.asarray(normal, float)
     feet = b[:, list(FEET)]                              # (N, 2, 3)
+    ray = np.einsum("nij,nj->ni", R, a)                  # (x/f, y/f, 1) in camera i
+    sig_lat = LATERAL_PX * Z0 / np.asarray(focal_px, float)
     sig_acc = ACCEL_SIGMA / fps ** 2
     below = np.zeros((n, 2), bool)
     for _ in range(iterations + 1):
-        add, build = _rows(n + 1)
+        add, build = _rows(3 * n + 1)
         for i in range(n):
+            c = [3 * i, 3 * i + 1, 3 * i + 2]
+            for ax in (0, 1):
+                row = (R[i, ax] - ray[i, ax] * R[i, 2]) / sig_lat[i]
+                add(list(zip(c, row)), 0.0)
             w = 1.0 / (DEPTH_SIGMA * Z0[i])
-            add([(i, w)], w * Z0[i])
+            add(list(zip(c, w * R[i, 2])), w * Z0[i])
         for i in range(1, n - 1):
-            add([(i - 1, 1 / sig_acc), (i, -2 / sig_acc), (i + 1, 1 / sig_acc)], 0.0)
-        # stillness: (Z_i a_i + b_if) - (Z_{i-1} a_{i-1} + b_{i-1,f}) = 0, per axis
+            for ax in range(3):
+                add([(3 * (i - 1) + ax, 1 / sig_acc), (3 * i + ax, -2 / sig_acc),
+                     (3 * (i + 1) + ax, 1 / sig_acc)], 0.0)
         _, pairs = stillness_residual(feet, contact)
         for i, f in pairs:
             for ax in range(3):
-                add([(i, a[i, ax] / STILL_SIGMA), (i - 1, -a[i - 1, ax] / STILL_SIGMA)],
+                add([(3 * i + ax, 1 / STILL_SIGMA), (3 * (i - 1) + ax, -1 / STILL_SIGMA)],
                     -(feet[i, f, ax] - feet[i - 1, f, ax]) / STILL_SIGMA)
-        # on the plane: n . (Z_i a_i + b_if) - h = 0 (contact), >= 0 (every foot)
-        on = np.asarray(contact, bool) | below
-        _, pts = plane_residual(feet, on, nrm, 0.0)
-        for i, f in pts:
-            add([(i, (nrm @ a[i]) / PLANE_SIGMA), (n, -1.0 / PLANE_SIGMA)],
-                -(nrm @ feet[i, f]) / PLANE_SIGMA)
+        contact = np.asarray(contact, bool)
+        for mask, sig in ((contact & ~below, PLANE_SIGMA), (below, FLOOR_SIGMA)):
+            _, pts = plane_residual(feet, mask, nrm, 0.0)
+            for i, f in pts:
+                add([(3 * i + ax, nrm[ax] / sig) for ax in range(3)] + [(3 * n, -1 / sig)],
+                    -(nrm @ feet[i, f]) / sig)
+        pts = np.argwhere(contact | below)
         if not len(pts):
-            add([(n, 1.0)], float(np.median(world_points(Z0, a, b)[:, list(FEET)] @ nrm)))
+            add([(3 * n, 1.0)], float(np.median(world_points(Z0, a, b)[:, list(FEET)] @ nrm)))
         A, y = build()
         x = spsolve((A.T @ A).tocsc(), A.T @ y)
-        Z, h = x[:n], float(x[n])
-        _, low = penetration_residual(world_points(Z, a, b)[:, list(FEET)], nrm, h - 0.005)
+        T, h = x[:3 * n].reshape(n, 3), float(x[3 * n])
+        _, low = penetration_residual(T[:, None] + feet, nrm, h - 0.002)
         if not len(low) or below[low[:, 0], low[:, 1]].all():
             break
         below[low[:, 0], low[:, 1]] = True
-    return Z, h
+    return T, h
 
 
-def _speed_height(W_feet, normal, h, fps):
-    """(N, 2) foot speed (m/s, depth-smoothed) and height above the ankle plane (m)."""
-    v = np.zeros(W_feet.shape[:2])
-    v[1:] = np.linalg.norm(np.diff(W_feet, axis=0), axis=-1) * fps
-    v[0] = v[1] if len(v) > 1 else 0.0
-    return v, W_feet @ normal - h
+def lateral_speed(joints_3d, scale, principal_point, R, focal_px, Z, fps, camera_pp=None):
+    """(N, 2) each foot's speed across the line of sight (m/s): the turn of its ray in camera
+    0's frame times the depth.  Blind to motion along the ray, and so to depth jitter.
+
+    Parameters as :func:`place`; ``Z (N,)`` the (smoothed) pelvis depths, m.
+    """
+    x3 = np.asarray(joints_3d, float)[:, list(FEET)]
+    pp = np.asarray(principal_point, float)
+    cpp = pp if camera_pp is None else np.asarray(camera_pp, float)
+    px = np.asarray(scale, float)[:, None, None] * x3[..., :2] + pp
+    f = np.asarray(focal_px, float)[:, None, None]
+    ray = np.concatenate([(px - cpp) / f, np.ones(px.shape[:2] + (1,))], axis=-1)
+    d = np.einsum("nji,nfj->nfi", R, ray)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    n, w = len(d), max(1, int(round(SPEED_WINDOW_S * fps)))
+    if n < 2:
+        return np.zeros((n, 2))
+    lo, hi = np.clip(np.arange(n) - w, 0, n - 1), np.clip(np.arange(n) + w, 0, n - 1)
+    return np.linalg.norm(d[hi] - d[lo], axis=-1) * Z[:, None] * fps / (hi - lo)[:, None]
 
 
 def refit_normal(W_feet, contact, n0):
@@ -211,7 +244,7 @@ def ground_solve(joints_3d, scale, principal_point, R, focal_px, lengths, fps,
     -------
     dict
         ``W (N, J, 3)`` joints in camera 0's frame (m), ``contact (N, 2)``, ``normal (3,)``,
-        ``h`` (ankle plane offset), ``ankle_height`` (m), ``Z (N,)``, ``Z0 (N,)``.
+        ``h`` (ankle plane offset), ``ankle_height`` (m), ``T (N, 3)`` pelvis, ``Z0 (N,)``.
     """
     k = metres_per_unit(lengths, height_m)
     a, b, Z0 = place(joints_3d, scale, principal_point, R, focal_px, k, camera_pp)
@@ -223,23 +256,20 @@ def ground_solve(joints_3d, scale, principal_point, R, focal_px, lengths, fps,
     # First look: depths from the scale alone, smoothed over ~0.5 s so depth jitter is not speed.
     win = max(1, int(round(0.5 * fps)))
     Zs = np.convolve(np.pad(Z0, win, mode="edge"), np.ones(2 * win + 1) / (2 * win + 1), "valid")
-    W = world_points(Zs, a, b)
-    h = float(np.min(W[:, list(FEET)] @ normal, axis=1).mean()) if n else 0.0
     contact = np.zeros((n, 2), bool)
-    Z = Z0.copy()
+    speed = lateral_speed(joints_3d, scale, principal_point, R, focal_px, Zs, fps, camera_pp)
+    feet_b = b[:, list(FEET)] @ normal
+    height = feet_b - feet_b.min(axis=1, keepdims=True)   # before a plane: the lower foot is low
     for _ in range(2 if use_contact else 0):
-        speed, height = _speed_height(W[:, list(FEET)], normal, h, fps)
-        # Before a plane is known, the lower foot of each frame defines "low".
-        height = np.maximum(height, 0.0) if _ else height - height.min(axis=1, keepdims=True)
         contact = detect_contact(speed, height, fps)
-        Z, h = solve_depths(a, b, Z0, contact, normal, fps)
-        W = world_points(Z, a, b)
-        normal = refit_normal(W[:, list(FEET)], contact, normal)
-    if not use_contact:
-        Z, h = solve_depths(a, b, Z0, contact, normal, fps)
-        W = world_points(Z, a, b)
+        T, h = solve_root(a, b, Z0, R, focal_px, contact, normal, fps)
+        normal = refit_normal(T[:, None] + b[:, list(FEET)], contact, normal)
+        height = np.maximum((T[:, None] + b[:, list(FEET)]) @ normal - h, 0.0)
+    # the last solve with the last normal: h belongs to it
+    T, h = solve_root(a, b, Z0, R, focal_px, contact, normal, fps)
+    W = T[:, None] + b
     return {"W": W, "contact": contact, "normal": normal, "h": h, "ankle_height": ankle_h,
-            "Z": Z, "Z0": Z0}
+            "T": T, "Z0": Z0}
 
 
 def world_frame(W, normal, ground_offset):
