@@ -38,7 +38,7 @@ DEFAULT_HEIGHT_M = 1.75
 """The person's standing height when none is given (m)."""
 DEPTH_SIGMA = 0.03
 """Relative error of one frame's depth from its scale."""
-ACCEL_SIGMA = 4.0
+ACCEL_SIGMA = 10.0
 """Pelvis depth acceleration allowed, m/s^2 (1 sigma)."""
 STILL_SIGMA = 0.003
 """A planted foot's frame-to-frame motion allowed, m."""
