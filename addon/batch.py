@@ -59,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", help="A:B, video frames A (first) to B (exclusive)")
     p.add_argument("--fps", type=float, default=None, help="frame rate of the video (default: its metadata; "
                                                            "image folders: 30); sets T and the smoothing")
+    p.add_argument("--person-height", type=float, default=1.75,
+                   help="the person's standing height in metres: the world arrays' scale (1.75)")
+    p.add_argument("--focal-px", type=float, default=None,
+                   help="the main camera's focal length in pixels at the first frame, when known "
+                        "(default: self-calibrated from its turning, else a 30-degree view)")
     p.add_argument("--setup-frame", type=int, default=None, help="frame of the set-up marks (default: first)")
     p.add_argument("--verify-every", type=int, default=None, help="render every k-th frame for verification")
     p.add_argument("--no-render", action="store_true", help="skip scene.blend, motion.bvh and verify/")
@@ -76,7 +81,8 @@ def settings_from_args(args):
         reference_camera=args.reference_camera, reference_video=args.reference_video,
         truth=args.simulate_annotator, frames=pipeline.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
-        render=not args.no_render, fps=args.fps)
+        render=not args.no_render, fps=args.fps, person_height=args.person_height,
+        focal_px=args.focal_px)
 
 
 VERIFY_TILES = 24

@@ -93,6 +93,8 @@ class Settings:
     verify_every: Optional[int] = None
     render: bool = True
     fps: Optional[float] = None
+    person_height: float = 1.75
+    focal_px: Optional[float] = None
 
     def __post_init__(self):
         self.video = Path(self.video)
@@ -499,6 +501,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
         ks = getattr(analysis, part)
         arrays.setdefault(f"keyframes_{part}", np.asarray(ks.frames, np.int64))
         arrays.setdefault(f"assign_{part}", np.asarray(ks.assign, np.int64))
+    arrays.update(timed("world", world_phase, settings, source, analysis, arrays, cache, progress, log))
     result_path = settings.out / "result.npz"
     timed("save", results.save, result_path, **arrays)
     outcome.paths["result"] = result_path
@@ -529,6 +532,20 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     return outcome
 
 
+def world_phase(settings: Settings, source, analysis, arrays: dict, cache: Path, progress, log) -> dict:
+    """Camera motion and the world-frame arrays (engine.world); notes go to ``log``."""
+    from ..engine.world import world_stage
+    try:
+        world, notes = world_stage(source, analysis.localisation.bbox, arrays, source.fps,
+                                   height_m=settings.person_height, focal_px=settings.focal_px,
+                                   cache=cache / "camera-motion.npz", progress=progress)
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, f"world placement: {exc}") from None
+    for note in notes:
+        log(f"camera: {note}")
+    return world
+
+
 def _check_options(settings: Settings) -> None:
     if not (0.0 < float(settings.alpha) <= 1.0):
         raise BatchError(EXIT_BAD_INPUT, f"--alpha {settings.alpha}: must be in (0, 1]")
@@ -538,6 +555,11 @@ def _check_options(settings: Settings) -> None:
         raise BatchError(EXIT_BAD_INPUT, f"--beta {settings.beta}: must be a positive number")
     if settings.reference_video is not None and not settings.reference_video.exists():
         raise BatchError(EXIT_BAD_INPUT, f"--reference-video {settings.reference_video}: not found")
+    if not (np.isfinite(settings.person_height) and 0.5 < settings.person_height < 2.6):
+        raise BatchError(EXIT_BAD_INPUT, f"--person-height {settings.person_height}: a standing height "
+                                         "in metres, 0.5 to 2.6")
+    if settings.focal_px is not None and not (np.isfinite(settings.focal_px) and settings.focal_px > 0):
+        raise BatchError(EXIT_BAD_INPUT, f"--focal-px {settings.focal_px}: must be a positive number")
 
 
 def _headline_metrics(m: dict, per_frame: dict) -> dict:

@@ -21,6 +21,8 @@ from .progress import report
 MAX_WIDTH = 640
 """Frames wider than this are tracked at this width (the homographies are rescaled)."""
 ECC_WIDTH = 640
+MIN_WIDTH = 480
+"""Narrower frames are upsampled to MAX_WIDTH: thin court lines align better (measured)."""
 """Width of the intensity alignment (its cost grows with the pixel count)."""
 BOX_DILATE = 0.25
 """The person's box grows by this share of its size on each side before masking."""
@@ -163,7 +165,7 @@ def measure_homographies(source, boxes, progress=None):
     """
     n = len(source)
     w, _ = source.size
-    scale = min(1.0, MAX_WIDTH / float(w))
+    scale = MAX_WIDTH / float(w) if w < MIN_WIDTH else min(1.0, MAX_WIDTH / float(w))
     s_ecc = min(1.0, ECC_WIDTH / (w * scale))
     H = np.repeat(np.eye(3)[None], n, axis=0)
     ok = np.zeros(n, bool)

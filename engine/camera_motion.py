@@ -42,8 +42,9 @@ from .background_track import measure_homographies
 VERSION = 1
 STATIC_DEG = 0.05
 """Largest rotation (degrees) and zoom (percent x 0.1) of a camera called static."""
-MODEL_RESIDUAL_PX = 2.0
-"""Median model residual (px) above which the model is said not to hold."""
+MODEL_RESIDUAL = 0.015
+"""Median model residual (share of the image width) above which the model is said not to
+hold: what measurement error on thin court lines reaches on the bench scenes is below it."""
 DEFAULT_FOV_DEG = 30.0
 """Horizontal field of view assumed when the focal length cannot be self-calibrated and none
 is given: a typical broadcast framing; only the depth range of the world placement depends on
@@ -299,7 +300,7 @@ def estimate_camera_motion(source, boxes, focal_px=None, progress=None, cache=No
     if static:
         Rfull, ffull = np.repeat(np.eye(3)[None], n, 0), np.full(n, f0)
         warnings.append("static camera: no rotation or zoom measured; the identity is used")
-    model_ok = bool(np.nanmedian(resid) <= MODEL_RESIDUAL_PX)
+    model_ok = bool(np.nanmedian(resid) <= MODEL_RESIDUAL * w)
     if not model_ok:
         warnings.append(f"the background does not move as a camera turning about a fixed centre "
                         f"(median residual {np.nanmedian(resid):.1f} px): the camera probably "

@@ -18,6 +18,12 @@ rotation taking each link's rest direction (:data:`REST_DIRECTION`) to its direc
 the camera frame, ``root (N, 3)`` pelvis trajectory, ``scale (N,)`` pixels per unit,
 ``status (N,)`` (:data:`STATUS_NAMES`), ``keyframes_upper``, ``keyframes_lower``,
 ``assign_upper (N,)``, ``assign_lower (N,)``, ``limb_lengths (L,)``, ``fps``.
+
+World frame (:mod:`engine.world`; absent when the camera's motion could not be modelled):
+``joints_world (N, J, 3)`` metres, z up, the ground at z = 0; ``camera_R (N, 3, 3)``,
+``camera_t (N, 3)`` the main camera, world -> camera ``x_cam = R @ x_world + t`` (OpenCV
+axes); ``focal_px (N,)``; ``contact (N, 2)`` bool, left and right foot on the ground;
+``camera_flagged (N,)`` bool, frames whose camera was interpolated; ``person_height_m``.
 """
 from __future__ import annotations
 
@@ -67,7 +73,27 @@ def validate(arrays: dict, source: str = "result") -> dict:
         q = np.asarray(arrays["link_quats"])
         if q.ndim != 3 or q.shape[0] != n or q.shape[2] != 4:
             raise EngineError(f"{source}: link_quats has shape {q.shape}, expected ({n}, L, 4)")
+    _validate_world(arrays, n, source)
     return arrays
+
+
+WORLD_SHAPES = {"joints_world": (J, 3), "camera_R": (3, 3), "camera_t": (3,), "focal_px": (),
+                "contact": (2,), "camera_flagged": ()}
+
+
+def _validate_world(arrays: dict, n: int, source: str) -> None:
+    """The optional world-frame arrays: shapes, finite, positive focal lengths."""
+    for key, tail in WORLD_SHAPES.items():
+        if key not in arrays:
+            continue
+        a = np.asarray(arrays[key])
+        if a.shape != (n,) + tail:
+            raise EngineError(f"{source}: {key} has shape {a.shape}, expected {(n,) + tail}")
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            f = int(np.argwhere(~np.isfinite(a.reshape(n, -1)).all(axis=1))[0][0])
+            raise EngineError(f"{source}: {key} is not finite at frame {f}")
+    if "focal_px" in arrays and not (np.asarray(arrays["focal_px"]) > 0).all():
+        raise EngineError(f"{source}: focal_px must be positive")
 
 
 def save(path, **arrays) -> Path:

@@ -71,6 +71,7 @@ def test_annotations_that_are_not_json_exit_2(tmp_path, capsys, frames_dir):
 @pytest.mark.parametrize("option, value, words", [
     ("--frames", "9:3", "--frames"), ("--frames", "x", "--frames"), ("--alpha", "1.5", "--alpha"),
     ("--T", "0", "--T"), ("--beta", "-1", "--beta"), ("--fps", "0", "--fps"), ("--fps", "nan", "--fps"),
+    ("--person-height", "175", "--person-height"), ("--focal-px", "-3", "--focal-px"),
 ])
 def test_bad_options_exit_2(tmp_path, capsys, frames_dir, option, value, words):
     code, _, err = _run(capsys, "--video", frames_dir, "--out", tmp_path / "out", option, value)
@@ -238,6 +239,29 @@ def test_batch_end_to_end_writes_every_output(e2e):
     # Progress went to stderr with a rate and time left; the summary to stdout.
     assert "/s" in res.stderr and "left" in res.stderr
     assert "PA-MPJPE" in res.stdout and "report:" in res.stdout
+
+
+def test_batch_writes_world_arrays_that_follow_the_scene_camera(e2e):
+    from scipy.spatial.transform import Rotation
+    from keypose.engine import results
+    scene, out, res = e2e
+    assert res.returncode == 0, res.stderr[-3000:]
+    truth = np.load(scene / "truth.npz")
+    r = results.load(out / "result.npz")
+    n = len(r["joints_3d"])
+    assert r["joints_world"].shape == (n, 15, 3) and r["contact"].shape == (n, 2)
+    assert r["contact"].dtype == bool and r["contact"].any()
+    assert np.isfinite(r["joints_world"]).all() and "camera: world placement" in res.stderr
+    # the camera's turn relative to frame 0 is the scene's (its own world differs by a rotation)
+    rel = r["camera_R"] @ np.transpose(r["camera_R"][0])
+    rel_true = truth["R"] @ truth["R"][0].T
+    err = np.degrees(Rotation.from_matrix(np.transpose(rel, (0, 2, 1)) @ rel_true).magnitude())
+    assert np.median(err) < 0.5
+    zoom, zoom_true = r["focal_px"] / r["focal_px"][0], truth["K"][:, 0, 0] / truth["K"][0, 0, 0]
+    assert np.median(np.abs(zoom / zoom_true - 1)) < 0.02
+    # z up and the ground at 0: the head is above the ankles, the lowest ankle near ankle height
+    assert (r["joints_world"][:, 0, 2] > r["joints_world"][:, [11, 14], 2].max(axis=1)).all()
+    assert abs(np.percentile(r["joints_world"][:, [11, 14], 2], 5) - 0.039 * 1.75) < 0.05
 
 
 def test_batch_report_loads_its_images_in_chromium(e2e, tmp_path):
