@@ -162,13 +162,87 @@ def run(scene=None) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scene", nargs="+", default=[str(ROOT_DIR / "out/scenes/cmu_002_07_300")])
+    ap.add_argument("--scene", nargs="*", default=[str(ROOT_DIR / "out/scenes/cmu_002_07_300")])
+    ap.add_argument("--real", nargs=3, metavar=("VIDEO", "SETUP_JSON", "OUT_PNG"),
+                    help="the real-footage check: warp frames into frame 0, write a picture")
     args = ap.parse_args(argv)
+    if args.real:
+        for k, v in real_check(*args.real).items():
+            print(f"  {k:<40s} {v:.4g}" if isinstance(v, float) else f"  {k:<40s} {v}")
     for s in args.scene:
         print(f"scene {s}")
         for k, v in run(s).items():
             print(f"  {k:<40s} {v:.4g}" if isinstance(v, float) else f"  {k:<40s} {v}")
     return 0
+
+
+
+def real_check(video, setup_json, out_png) -> dict:
+    """Real footage: warp every frame into frame 0 by the estimate and show the background stays.
+
+    The person's box is the set-up marks' box widened to the barbell's reach (the
+    localisation does not run on this clip yet, README of the data).  The picture: the mean of
+    all frames as filmed | the mean of all frames warped into frame 0 (a still background stays
+    sharp), and below, one image row through the banner over time, as filmed | warped (straight
+    vertical streaks = lines that stay put).
+    """
+    import json
+
+    import cv2
+    setup = json.loads(Path(setup_json).read_text())["setup"]
+    src = open_frames(video)
+    n = len(src)
+    w, h = src.size
+    head, lf, rf = (np.asarray(setup[k], float) for k in ("head", "l_foot", "r_foot"))
+    tall = max(lf[1], rf[1]) - head[1]
+    cx = 0.5 * (lf[0] + rf[0])
+    box = np.array([cx - 0.45 * tall, head[1] - 0.3 * tall, cx + 0.45 * tall, max(lf[1], rf[1]) + 0.05 * tall])
+    t0 = time.perf_counter()
+    est = cm.estimate_camera_motion(src, np.repeat(box[None], n, 0))
+    seconds = time.perf_counter() - t0
+    Hinv = np.linalg.inv(est.H)
+    raw = np.zeros((h, w, 3))
+    stab = np.zeros((h, w, 3))
+    cover = np.zeros((h, w, 1))
+    row = int(0.25 * h)                                  # through the banner above the lifter
+    slice_raw, slice_stab = [], []
+    for i, img in src:
+        if img is None:
+            continue
+        raw += img
+        warped = cv2.warpPerspective(img, Hinv[i], (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
+        valid = cv2.warpPerspective(np.ones((h, w), np.float32), Hinv[i], (w, h))[..., None]
+        stab += warped
+        cover += valid
+        slice_raw.append(img[row])
+        slice_stab.append(warped[row])
+    raw /= n
+    stab = stab / np.maximum(cover, 1)
+    top = np.hstack([raw, stab]).astype(np.uint8)
+    bottom = np.hstack([np.array(slice_raw), np.array(slice_stab)]).astype(np.uint8)
+    bottom = cv2.resize(bottom, (top.shape[1], min(n, 2 * h)), interpolation=cv2.INTER_NEAREST)
+    sheet = np.vstack([top, np.full((6, top.shape[1], 3), 255, np.uint8), bottom])
+    for x, text in ((5, "mean as filmed"), (w + 5, "mean warped into frame 0")):
+        cv2.putText(sheet, text, (x, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1, cv2.LINE_AA)
+    for x, text in ((5, f"row {row} over time"), (w + 5, f"row {row} over time, warped")):
+        cv2.putText(sheet, text, (x, h + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1, cv2.LINE_AA)
+    Path(out_png).parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out_png), sheet)
+    # sharpness of the mean: a still background keeps its edges when stabilised
+    def sharp(im):
+        g = cv2.cvtColor(im.astype(np.uint8), cv2.COLOR_BGR2GRAY).astype(float)
+        m = np.ones_like(g, bool)
+        x0, y0, x1, y1 = np.clip(box, 0, [w, h, w, h]).astype(int)
+        m[y0:y1, x0:x1] = False
+        return float(np.abs(cv2.Laplacian(g, cv2.CV_64F))[m].mean())
+    ang = np.degrees(Rotation.from_matrix(est.R).magnitude())
+    return {"real_frames": n, "real_s_per_frame": seconds / n,
+            "real_pan_range_deg": float(ang.max()),
+            "real_zoom_range_pct": float(100 * (est.focal_px.max() / est.focal_px.min() - 1)),
+            "real_flagged_frames": int(est.flagged.sum()),
+            "real_model_residual_px": float(np.nanmedian(est.residual_px)),
+            "real_background_sharpness_raw": sharp(raw), "real_background_sharpness_warped": sharp(stab),
+            "real_focal_source": est.focal_source, "real_warnings": " | ".join(est.warnings)}
 
 
 if __name__ == "__main__":
