@@ -644,7 +644,15 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
                                per_frame_error=per_frame or None,
                                annotated_frames=np.asarray(arrays.get("annotated_frames", [])),
                                confidence=arrays.get("confidence"),
-                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes)
+                               verify_sheet=Path(verify) if verify and Path(verify).exists() else None, notes=notes,
+                               extra=_world_sections(settings, arrays))
+
+
+def _world_sections(settings: Settings, arrays: dict) -> list:
+    """The path-from-above section (engine.path_picture), with the truth's path when given."""
+    from ..engine.path_picture import world_path_section
+    truth = dict(np.load(settings.truth)) if settings.truth is not None else None
+    return world_path_section(arrays, truth)
 
 
 # ------------------------------------------------------------------------------ reference camera

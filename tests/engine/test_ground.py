@@ -147,3 +147,20 @@ def test_world_arrays_reject_bad_input():
                          principal_point=camera.principal_point)
     with pytest.raises(EngineError, match="camera motion has 5 frames"):
         gr.world_arrays(result, short, FPS)
+
+
+def test_path_section_aligns_the_truth_path_onto_the_estimate():
+    from keypose.engine.path_picture import world_path_section
+    rng = np.random.default_rng(4)
+    n = 50
+    truth = np.zeros((n, J, 3))
+    truth[:, :, :2] = np.c_[np.linspace(0, 4, n), np.sin(np.linspace(0, 3, n))][:, None]
+    c, s = np.cos(0.7), np.sin(0.7)
+    est = truth.copy()
+    est[..., :2] = 1.3 * truth[..., :2] @ np.array([[c, -s], [s, c]]).T + [2.0, -1.0]
+    est[..., :2] += rng.normal(scale=0.01, size=est[..., :2].shape)
+    [(heading, note, figures)] = world_path_section({"joints_world": est, "contact": np.ones((n, 2), bool)},
+                                                    {"joints_world": truth})
+    assert figures[0][0].shape == (640, 640, 3)
+    assert "median distance 0.0" in note           # a similarity away: the fit undoes it
+    assert world_path_section({"joints_3d": est}) == []
