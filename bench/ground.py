@@ -11,7 +11,9 @@ truth 2D joints' box (the localisation's ``bbox`` in the product).  The camera i
 the rendered frames.  Figures:
 
 * camera: rotation error (degrees) of ``R_i R_0^T`` against the truth's, focal error of
-  ``f_i / f_0`` (relative zoom, "after aligning the first frame") and of ``f_0`` itself;
+  ``f_i / f_0`` (relative zoom) and of ``f_0`` itself, as estimated; and "aligned": the first
+  frame's focal length set to the truth's (the same measured homographies refitted), which is
+  what "after aligning the first frame" asks;
 * foot skate: mean speed (mm per frame) of a foot in the world on frames where the truth's
   foot is in contact (within 5 cm of its lowest height and slower than 0.2 m/s); "today" is
   the reconstruction as it stands (camera frame, no camera motion, pelvis fixed), then the
@@ -76,12 +78,25 @@ def similarity(src, dst):
 
 
 def camera_figures(est, truth) -> dict:
+    """Rotation and zoom errors as estimated, and with the first frame's focal length aligned
+    to the truth's (the measured homographies refitted with it: ``aligned_*``)."""
     Rt = truth["R"] @ np.transpose(truth["R"][0])
-    Re = est.R @ est.R[0].T
-    err = np.degrees(Rotation.from_matrix(np.transpose(Re, (0, 2, 1)) @ Rt).magnitude())
     ft = truth["K"][:, 0, 0]
-    zoom_err = np.abs((est.focal_px / est.focal_px[0]) / (ft / ft[0]) - 1) * 100
-    return {"camera_rotation_err_median_deg": float(np.median(err)),
+
+    def errors(R, f):
+        err = np.degrees(Rotation.from_matrix(np.transpose(R @ R[0].T, (0, 2, 1)) @ Rt).magnitude())
+        return err, np.abs((f / f[0]) / (ft / ft[0]) - 1) * 100
+    err, zoom_err = errors(est.R, est.focal_px)
+    ok = ~est.flagged
+    Ra, fa, _ = cm.fit(est.H[ok], float(ft[0]), est.principal_point, tuple(int(v) for v in (truth["width"], truth["height"])))
+    aerr, azoom = errors(Ra, fa)
+    aerr_all, azoom_all = np.full(len(ft), np.nan), np.full(len(ft), np.nan)
+    aerr_all[ok], azoom_all[ok] = aerr, azoom
+    return {"aligned_camera_rotation_err_median_deg": float(np.nanmedian(aerr_all)),
+            "aligned_camera_rotation_err_max_deg": float(np.nanmax(aerr_all)),
+            "aligned_camera_zoom_err_median_pct": float(np.nanmedian(azoom_all)),
+            "aligned_camera_zoom_err_max_pct": float(np.nanmax(azoom_all)),
+            "camera_rotation_err_median_deg": float(np.median(err)),
             "camera_rotation_err_max_deg": float(err.max()),
             "camera_truth_rotation_max_deg": float(np.degrees(Rotation.from_matrix(Rt).magnitude()).max()),
             "camera_zoom_err_median_pct": float(np.median(zoom_err)),

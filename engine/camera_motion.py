@@ -20,7 +20,8 @@ aligned are flagged and their motion interpolated.
 
 Decomposition.  ``H_0i`` centred on the principal point is ``K_i R_i K_0^-1`` up to scale.
 Given ``f_0``, ``f_i`` follows from the equal row norms of ``H_0i K_0`` and ``R_i`` is the
-nearest rotation.  ``f_0`` itself is self-calibrated (the value that makes every
+nearest rotation; both are then refined per frame by least squares on where ``H_0i`` sends a
+grid of the image (:func:`fit`).  ``f_0`` itself is self-calibrated (the value that makes every
 ``K_i^-1 H_0i K_0`` closest to a rotation) when the camera turns enough to tell; otherwise it
 is ``focal_px`` if given, else :data:`DEFAULT_FOV_DEG`, and ``focal_source`` says which.
 """
@@ -39,18 +40,20 @@ from . import EngineError
 from .fileio import atomic_savez
 from .background_track import measure_homographies
 
-VERSION = 1
+VERSION = 2
 STATIC_DEG = 0.05
 """Largest rotation (degrees) and zoom (percent x 0.1) of a camera called static."""
 MODEL_RESIDUAL = 0.015
-"""Median model residual (share of the image width) above which the model is said not to
+"""Model residual of the worst tenth of the frames (share of the image width) above which the model is said not to
 hold: what measurement error on thin court lines reaches on the bench scenes is below it."""
 DEFAULT_FOV_DEG = 30.0
 """Horizontal field of view assumed when the focal length cannot be self-calibrated and none
 is given: a typical broadcast framing; only the depth range of the world placement depends on
 it (the person's sideways position does not)."""
-SELF_CALIBRATE_DEG = 3.0
-"""Least rotation (degrees) between some frame and frame 0 for self-calibrating ``f_0``."""
+SELF_CALIBRATE_TURN = 0.4
+"""Least turn, as the image centre's largest move in image widths, for self-calibrating ``f_0``:
+with about 1 px of error in the measured homographies a pan of 0.25 widths (5.5 degrees)
+left f_0 30% off (BENCHMARKS.md, "Grounded motion")."""
 
 
 @dataclass
@@ -154,39 +157,66 @@ def decompose(H, f0, principal_point):
     return R, f
 
 
-def model_residual(H, R, f, f0, principal_point, size, step=32) -> np.ndarray:
-    """(N,) median distance (px) between where ``H`` and the model ``K_i R_i K_0^-1`` send a grid
-    of image points."""
+def _grid(size, step=32):
     w, h = size
     ys, xs = np.mgrid[0:h:step, 0:w:step]
-    p = np.c_[xs.ravel(), ys.ravel(), np.ones(xs.size)]
-    K = intrinsics(f, principal_point)
+    return np.c_[xs.ravel(), ys.ravel(), np.ones(xs.size)]
+
+
+def fit(H, f0, principal_point, size):
+    """Rotation and focal length per frame that best reproduce ``H`` on the image (pixels).
+
+    The algebraic :func:`decompose` starts a per-frame Levenberg-Marquardt fit of the rotation
+    vector and log focal length to where ``H`` sends a grid of image points: the algebraic
+    projection leans on the small perspective terms of ``H``, which measurement noise moves
+    most.
+
+    Returns
+    -------
+    R : ndarray of shape (N, 3, 3)
+    f : ndarray of shape (N,)
+    residual : ndarray of shape (N,)
+        Median grid distance (px) after the fit.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+    R, f = decompose(H, f0, principal_point)
+    p = _grid(size)
     K0inv = np.linalg.inv(intrinsics([f0], principal_point)[0])
-    Hm = K @ R @ K0inv
+    resid = np.zeros(len(H))
+    for i in range(len(H)):
+        q = p @ H[i].T
+        target = (q[:, :2] / q[:, 2:3]).ravel()
 
-    def send(M):
-        q = np.einsum("nij,mj->nmi", M, p)
-        return q[..., :2] / q[..., 2:3]
-    return np.median(np.linalg.norm(send(H) - send(Hm), axis=-1), axis=1)
+        def res(x):
+            Ki = intrinsics([np.exp(x[3])], principal_point)[0]
+            m = p @ (Ki @ Rotation.from_rotvec(x[:3]).as_matrix() @ K0inv).T
+            return (m[:, :2] / m[:, 2:3]).ravel() - target
+        x0 = np.r_[Rotation.from_matrix(R[i]).as_rotvec(), np.log(f[i])]
+        sol = least_squares(res, x0, method="lm", xtol=1e-10, ftol=1e-10)
+        R[i], f[i] = Rotation.from_rotvec(sol.x[:3]).as_matrix(), np.exp(sol.x[3])
+        resid[i] = np.median(np.linalg.norm(sol.fun.reshape(-1, 2), axis=1))
+    return R, f, resid
 
 
-def self_calibrate(H, principal_point, size, f_guess):
-    """``f_0`` (px) making every ``K_i^-1 H_0i K_0`` closest to a rotation, or None when the
-    cost does not single one out."""
+def self_calibrate(H, principal_point, size, f_guess, frames=24):
+    """``f_0`` (px) making the rotation-and-zoom model reproduce ``H`` best, or None when the
+    cost does not single one out.  Fitted on the ``frames`` frames turned furthest from 0."""
     from scipy.optimize import minimize_scalar
+    R, _ = decompose(H, f_guess, principal_point)
+    turn = np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    pick = np.sort(np.argsort(turn)[-frames:])
+    Hs = H[pick]
 
     def cost(logf):
-        f0 = float(np.exp(logf))
-        R, f = decompose(H, f0, principal_point)
-        return float(np.mean(model_residual(H, R, f, f0, principal_point, size)))
+        return float(np.mean(fit(Hs, float(np.exp(logf)), principal_point, size)[2]))
     w = float(size[0])
-    grid = np.log(np.geomspace(0.2 * w, 20.0 * w, 40))
+    grid = np.log(np.geomspace(0.3 * w, 12.0 * w, 16))
     costs = np.array([cost(g) for g in grid])
     k = int(np.argmin(costs))
     if k in (0, len(grid) - 1) or costs[k] > 0.7 * min(costs[0], costs[-1]):
         return None
-    res = minimize_scalar(cost, bracket=(grid[k - 1], grid[k], grid[k + 1]),
-                          options={"xtol": 1e-4})
+    res = minimize_scalar(cost, bracket=(grid[k - 1], grid[k], grid[k + 1]), options={"xtol": 1e-3})
     return float(np.exp(res.x))
 
 
@@ -279,20 +309,22 @@ def estimate_camera_motion(source, boxes, focal_px=None, progress=None, cache=No
     warnings = []
     f_default = 0.5 * w / np.tan(np.radians(DEFAULT_FOV_DEG) / 2)
     f0, source_ = (float(focal_px), "given") if focal_px is not None else (f_default, "default")
-    R, f = decompose(H[ok], f0, pp)
+    R, f, res = fit(H[ok], f0, pp, (w, h))
     angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-    if focal_px is None and angle.max() >= SELF_CALIBRATE_DEG:
+    c = H[ok] @ np.r_[pp, 1.0]
+    turn = np.linalg.norm(c[:, :2] / c[:, 2:3] - pp, axis=1).max() / w
+    if focal_px is None and turn >= SELF_CALIBRATE_TURN:
         fc = self_calibrate(H[ok], pp, (w, h), f0)
         if fc is not None:
             f0, source_ = fc, "self-calibrated"
-            R, f = decompose(H[ok], f0, pp)
+            R, f, res = fit(H[ok], f0, pp, (w, h))
             angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     if source_ == "default":
-        warnings.append(f"focal length unknown (the camera turns {angle.max():.1f} degrees, too "
+        warnings.append(f"focal length unknown (the view turns {turn:.2f} image widths, too "
                         f"little to self-calibrate): assumed {f0:.0f} px ({DEFAULT_FOV_DEG:.0f} "
                         "degrees across); depths scale with it")
     resid = np.full(n, np.nan)
-    resid[ok] = model_residual(H[ok], R, f, f0, pp, (w, h))
+    resid[ok] = res
     Rfull, ffull = np.repeat(np.eye(3)[None], n, 0), np.full(n, f0)
     Rfull[ok], ffull[ok] = R, f
     Rfull, ffull = _interpolate(Rfull, ffull, ok)
@@ -300,10 +332,12 @@ def estimate_camera_motion(source, boxes, focal_px=None, progress=None, cache=No
     if static:
         Rfull, ffull = np.repeat(np.eye(3)[None], n, 0), np.full(n, f0)
         warnings.append("static camera: no rotation or zoom measured; the identity is used")
-    model_ok = bool(np.nanmedian(resid) <= MODEL_RESIDUAL * w)
+    # a moving centre shows more the further it goes: the worse frames, not the median
+    model_ok = bool(np.nanpercentile(resid, 90) <= MODEL_RESIDUAL * w)
     if not model_ok:
         warnings.append(f"the background does not move as a camera turning about a fixed centre "
-                        f"(median residual {np.nanmedian(resid):.1f} px): the camera probably "
+                        f"(residual {np.nanpercentile(resid, 90):.1f} px on the worst tenth of the "
+                        "frames): the camera probably "
                         "moves; the world placement is unreliable")
     if reasons:
         first = sorted(reasons)[:5]

@@ -74,7 +74,7 @@ def test_decompose_recovers_rotation_and_zoom_exactly():
 
 
 def test_turning_zooming_camera_recovered_with_its_focal_length():
-    images, boxes, R_true, f_true = render_rotating()
+    images, boxes, R_true, f_true = render_rotating(pan_deg=20.0)     # enough turn to self-calibrate
     est = cm.estimate_camera_motion(ArraySource(images), boxes)
     assert est.focal_source == "self-calibrated"
     assert not est.flagged.any() and est.model_ok and not est.static
