@@ -21,11 +21,13 @@ the rendered frames.  Figures:
 * penetration: the lowest foot point below the estimated ground (cm), and the share of frames
   with a foot more than 2 cm below; world trajectory: pelvis path error after one similarity
   alignment of the whole sequence on all joints (median, m); world-aligned MPJPE (all joints,
-  same alignment, mm); PA-MPJPE and sequence MPJPE of ``joints_3d`` (unchanged by the world solve).
+  same alignment, mm); "f0known_contact": the same with the first frame's focal length known;
+  PA-MPJPE and sequence MPJPE of ``joints_3d`` (unchanged by the world solve).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -92,7 +94,10 @@ def camera_figures(est, truth) -> dict:
     aerr, azoom = errors(Ra, fa)
     aerr_all, azoom_all = np.full(len(ft), np.nan), np.full(len(ft), np.nan)
     aerr_all[ok], azoom_all[ok] = aerr, azoom
-    return {"aligned_camera_rotation_err_median_deg": float(np.nanmedian(aerr_all)),
+    R_full, f_full = est.R.copy(), est.focal_px.copy()
+    R_full[ok], f_full[ok] = Ra, fa
+    aligned = dataclasses.replace(est, R=R_full, focal_px=f_full)
+    return aligned, {"aligned_camera_rotation_err_median_deg": float(np.nanmedian(aerr_all)),
             "aligned_camera_rotation_err_max_deg": float(np.nanmax(aerr_all)),
             "aligned_camera_zoom_err_median_pct": float(np.nanmedian(azoom_all)),
             "aligned_camera_zoom_err_max_pct": float(np.nanmax(azoom_all)),
@@ -150,7 +155,8 @@ def run(scene=None) -> dict:
     cache.parent.mkdir(parents=True, exist_ok=True)
     est = cm.estimate_camera_motion(open_frames(scene / "main"), boxes, cache=cache)
     figs["camera_s_per_frame"] = (time.perf_counter() - t0) / len(x2)
-    figs.update(camera_figures(est, truth))
+    aligned, cam_figs = camera_figures(est, truth)
+    figs.update(cam_figs)
     res = _reconstruction(truth)
     contact_true = truth_contact(truth)
     figs["truth_contact_share"] = float(contact_true.mean())
@@ -158,13 +164,14 @@ def run(scene=None) -> dict:
     k = metres_per_unit(res["limb_lengths"], height_m)
     today = k * (res["joints_3d"] - res["joints_3d"][:, ROOT:ROOT + 1])
     figs["today_skate_mm_per_frame"] = skate_mm(today[:, list(FEET)], contact_true)
-    for tag, use in (("nocontact", False), ("contact", True)):
+    for tag, use, camera in (("nocontact", False, est), ("contact", True, est),
+                             ("f0known_contact", True, aligned)):
         t0 = time.perf_counter()
-        world = world_arrays(res, est, fps, height_m, use_contact=use)
+        world = world_arrays(res, camera, fps, height_m, use_contact=use)
         figs[f"{tag}_s"] = time.perf_counter() - t0
         world["ankle_height"] = 0.039 * height_m
         figs.update(world_figures(tag, world, truth, contact_true))
-        if use:
+        if tag == "contact":
             c = world["contact"]
             figs["contact_precision"] = float((c & contact_true).sum() / max(1, c.sum()))
             figs["contact_recall"] = float((c & contact_true).sum() / max(1, contact_true.sum()))

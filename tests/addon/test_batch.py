@@ -277,8 +277,8 @@ def test_batch_report_loads_its_images_in_chromium(e2e, tmp_path):
     assert 'data-images="loaded"' in body, body
     total = int(body.split('data-images-total="')[1].split('"')[0])
     # Two matrices, two occurrence graphs, the keyframe sheet, the error plot, two
-    # confidence pictures and the verification sheet.
-    assert total == 9, body
+    # confidence pictures, the verification sheet and the path on the ground.
+    assert total == 10, body
 
 
 def _pa(e2e):
