@@ -37,6 +37,10 @@ MIN_CORRELATION = 0.6
 REANCHOR_CORRELATION = 0.85
 """Intensity alignment below this correlation moves the anchor on."""
 MAX_CORNERS = 300
+MAX_SURPRISE = 0.02
+"""Largest departure from the constant-velocity prediction of the background's motion, share of
+the image width: an alignment caught on the next line of a flat court jumps ~25 px in one
+frame of a smooth pan (cmu_002_07 frame 326) and is rejected (the frame is interpolated)."""
 MAX_STEP = 0.05
 """Largest background motion between consecutive frames, share of the image width: a
 homography implying more (RANSAC on corners sliding along lines, an alignment caught on the
@@ -170,6 +174,7 @@ def measure_homographies(source, boxes, progress=None):
     H = np.repeat(np.eye(3)[None], n, axis=0)
     ok = np.zeros(n, bool)
     reasons, anchor, prev_gray = {}, None, None
+    placed = []                         # (frame, H from frame 0) of the last measured frames
     label = "camera motion"
     report(progress, 0, n, label)
     for i, image in source:
@@ -211,10 +216,18 @@ def measure_homographies(source, boxes, progress=None):
         anchor.H_last = last
         if H_ai is None:
             reasons[i] = f"background not aligned (intensity correlation {rho:.2f}, too few corners)"
+            prev_gray = gray
             continue
-        H[i] = H_ai @ anchor.H0
-        H[i] /= H[i][2, 2]
-        ok[i] = True
+        H0i = H_ai @ anchor.H0
+        H0i /= H0i[2, 2]
+        if len(placed) == 2 and placed[1][0] == i - 1 and placed[0][0] == i - 2:
+            predicted = placed[1][1] @ np.linalg.solve(placed[0][1], placed[1][1])
+            if _shift(H0i, predicted, gray.shape) > MAX_SURPRISE * gray.shape[1]:
+                reasons[i] = "the background jumped against the motion so far (alignment slipped)"
+                prev_gray = gray            # the corners were tracked into this frame
+                continue
+        H[i], ok[i] = H0i, True
+        placed = (placed + [(i, H0i)])[-2:]
         anchor.H_last, prev_gray = H_ai, gray
         if anchor.alive.sum() < max(MIN_TRACKS, REANCHOR_SHARE * len(anchor.pts)) or \
                 rho < REANCHOR_CORRELATION:

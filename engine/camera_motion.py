@@ -40,7 +40,7 @@ from . import EngineError
 from .fileio import atomic_savez
 from .background_track import measure_homographies
 
-VERSION = 2
+VERSION = 3
 STATIC_DEG = 0.05
 """Largest rotation (degrees) and zoom (percent x 0.1) of a camera called static."""
 MODEL_RESIDUAL = 0.015
