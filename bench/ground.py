@@ -85,13 +85,13 @@ def camera_figures(est, truth) -> dict:
     Rt = truth["R"] @ np.transpose(truth["R"][0])
     ft = truth["K"][:, 0, 0]
 
-    def errors(R, f):
-        err = np.degrees(Rotation.from_matrix(np.transpose(R @ R[0].T, (0, 2, 1)) @ Rt).magnitude())
-        return err, np.abs((f / f[0]) / (ft / ft[0]) - 1) * 100
+    def errors(R, f, rows=slice(None)):
+        err = np.degrees(Rotation.from_matrix(np.transpose(R @ R[0].T, (0, 2, 1)) @ Rt[rows]).magnitude())
+        return err, np.abs((f / f[0]) / (ft[rows] / ft[0]) - 1) * 100
     err, zoom_err = errors(est.R, est.focal_px)
     ok = ~est.flagged
     Ra, fa, _ = cm.fit(est.H[ok], float(ft[0]), est.principal_point, tuple(int(v) for v in (truth["width"], truth["height"])))
-    aerr, azoom = errors(Ra, fa)
+    aerr, azoom = errors(Ra, fa, ok)
     aerr_all, azoom_all = np.full(len(ft), np.nan), np.full(len(ft), np.nan)
     aerr_all[ok], azoom_all[ok] = aerr, azoom
     R_full, f_full = est.R.copy(), est.focal_px.copy()
