@@ -162,7 +162,8 @@ def _reconstruct_key(state: RunState) -> str:
     options = {"identity": st.identity(), "alpha": st.alpha, "T": st.T, "beta": st.beta,
                "shared": st.shared_keyframes, "solver": st.solver, "joints_2d": st.joints_2d, "fps": st.fps,
                "setup_frame": st.setup_frame, "truth": None if st.truth is None else str(st.truth),
-               "keyframes": st.keyframes, "lift": st.lift, "annotator": [st.sim_sigma, st.sim_bias, st.sim_flags]}
+               "keyframes": st.keyframes, "lift": st.lift, "annotator": [st.sim_sigma, st.sim_bias, st.sim_flags],
+               "person_height": st.person_height, "focal_px": st.focal_px}
     from ..engine.prior.model import DEFAULT_PATH as prior_file
     return stamps.key(options, files=(st.video, st.annotations, st.truth, prior_file))
 
@@ -435,7 +436,23 @@ def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"reconstruction: {exc}") from None
     _report_lift(state, arrays)
+    arrays.update(state.timed("world", world_phase, state, arrays, progress))
     return arrays
+
+
+def world_phase(state: RunState, arrays: dict, progress=None) -> dict:
+    """Camera motion and the world-frame arrays (engine.world); notes go to the log."""
+    from ..engine.world import world_stage
+    st, source = state.settings, state.source
+    try:
+        world, notes = world_stage(source, state.analysis.localisation.bbox, arrays, source.fps,
+                                   height_m=st.person_height, focal_px=st.focal_px,
+                                   cache=st.out / "cache" / "camera-motion.npz", progress=progress)
+    except EngineError as exc:
+        raise BatchError(EXIT_BAD_INPUT, f"world placement: {exc}") from None
+    for note in notes:
+        state.log(f"camera: {note}")
+    return world
 
 
 def _report_lift(state: RunState, arrays: dict) -> None:

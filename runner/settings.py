@@ -57,6 +57,8 @@ class Settings:
     sim_sigma: float = 2.0       # the simulated annotator's click noise (px at 640x360), bias and flags
     sim_bias: float = 0.0
     sim_flags: str = "all"
+    person_height: float = 1.75   # metres: the world arrays' scale (engine.world)
+    focal_px: Optional[float] = None   # the main camera's first focal length, when known
     reference_camera: Optional[Path] = None
     reference_video: Optional[Path] = None
     truth: Optional[Path] = None
@@ -124,4 +126,9 @@ def check_options(settings: Settings) -> None:
         raise BatchError(EXIT_BAD_INPUT, f"--joints-2d {settings.joints_2d}: unknown; one of {', '.join(PROVIDER_NAMES)}")
     if settings.reference_video is not None and not settings.reference_video.exists():
         raise BatchError(EXIT_BAD_INPUT, f"--reference-video {settings.reference_video}: not found")
+    if not (np.isfinite(settings.person_height) and 0.5 < settings.person_height < 2.6):
+        raise BatchError(EXIT_BAD_INPUT, f"--person-height {settings.person_height}: a standing height "
+                                         "in metres, 0.5 to 2.6")
+    if settings.focal_px is not None and not (np.isfinite(settings.focal_px) and settings.focal_px > 0):
+        raise BatchError(EXIT_BAD_INPUT, f"--focal-px {settings.focal_px}: must be a positive number")
 

@@ -98,6 +98,8 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
               "above, one scale for the clip: depth errors (a knee toward the camera, a limb flipped front to "
               "back) that the input view cannot show.", [(Path(check), "check views")])] \
         if check and Path(check).exists() else []
+    from ..engine.path_picture import world_path_section   # the path seen from above
+    extra += world_path_section(arrays, dict(np.load(settings.truth)) if settings.truth is not None else None)
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
                                headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
                                per_frame_error=per_frame or None,

@@ -9,11 +9,13 @@ import pytest
 from keypose.addon import build_extension
 
 ROOT = Path(__file__).resolve().parents[2]
+SHIPPED_PACKAGES = ("engine", "runner", "addon")
+"""What addon/build_extension.py stages (less NOT_SHIPPED)."""
 
 
 def shipped_modules():
     out = []
-    for sub in ("engine", "addon"):
+    for sub in SHIPPED_PACKAGES:
         for path in sorted((ROOT / sub).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
             if rel not in build_extension.NOT_SHIPPED and "__pycache__" not in rel:
@@ -38,7 +40,7 @@ def imported(path: Path):
         elif isinstance(node, (ast.Import, ast.ImportFrom)):
             mods = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             for m in mods:
-                if m.split(".")[0] in ("scenes", "bench", "tests", "addon", "engine"):
+                if m.split(".")[0] in ("scenes", "bench", "tests") + SHIPPED_PACKAGES:
                     yield Path(*m.split("."))
 
 
@@ -51,7 +53,7 @@ def test_shipped_module_imports_only_shipped_modules(rel):
             continue                             # a name inside a module, not a module
         for c in existing:
             assert c.as_posix() not in build_extension.NOT_SHIPPED, f"{rel} imports {c} (not in the zip)"
-            assert c.parts[0] in ("engine", "addon"), f"{rel} imports {c} (not in the zip)"
+            assert c.parts[0] in SHIPPED_PACKAGES, f"{rel} imports {c} (not in the zip)"
 
 
 def test_not_shipped_matches_the_manifest_exclusions():
