@@ -18,7 +18,8 @@ import numpy as np
 from mathutils import Matrix
 
 from ..engine import EngineError
-from . import anim_compat, armature, exportmath, posemath
+from ..runner import posemath
+from . import anim_compat, armature, exportmath
 
 EXPORT_NAME = "Keypose Export"
 

@@ -237,14 +237,11 @@ def _interpolate(R, f, ok):
 
 
 def _cache_key(source, boxes, focal_px) -> str:
-    path = Path(getattr(source, "path", "")).resolve()
-    try:
-        stamp = path.stat().st_mtime if path.is_file() else max(
-            (f.stat().st_mtime for f in path.iterdir()), default=0.0)
-    except OSError:
-        stamp = 0.0
+    from .cachekey import content_key  # the frames' content, not their path or times
     digest = hashlib.sha1(np.ascontiguousarray(np.asarray(boxes, np.float64)).tobytes()).hexdigest()
-    return json.dumps({"version": VERSION, "path": str(path), "mtime": stamp, "n": len(source),
+    code = hashlib.sha1(b"".join(Path(__file__).with_name(f).read_bytes()
+                                 for f in ("camera_motion.py", "background_track.py"))).hexdigest()[:16]
+    return json.dumps({"version": VERSION, "code": code, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "boxes": digest, "focal_px": focal_px}, sort_keys=True)
 

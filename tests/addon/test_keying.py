@@ -25,7 +25,7 @@ def constructed_result(n=60, seed=0, with_quats=False):
     x[:, skeleton.ROOT] = np.column_stack([np.sin(t[:, 0, 0]), 0.1 * t[:, 0, 0], 4.0 + np.cos(t[:, 0, 0])])
     for k, (p, c) in enumerate(skeleton.LINKS):
         x[:, c] = x[:, p] + lengths[k] * dirs[:, k]
-    result = {"joints_3d": x, "joints_2d": x[..., :2] * 100, "annotated_frames": np.array([0, 17, 35, n - 1]),
+    result = {"joints_3d": x, "joints_2d": x[..., :2] * 100, "annotated_frames": np.array(sorted({0, min(17, n - 1), min(35, n - 1), n - 1})),
               "confidence": rng.uniform(0.2, 1.0, size=(n, skeleton.J))}
     if with_quats:
         # Any twist is allowed: the positions must not depend on it.
