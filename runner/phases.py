@@ -4,21 +4,8 @@
 transfer, reconstruct, evaluate, report) and leaves what needs Blender (the keyed armature
 in ``scene.blend``, ``motion.bvh``, the verification renders) to a ``blender_steps``
 callable that :mod:`addon.batch` passes in.  Every failure the person can fix is a
-:class:`BatchError` carrying one of the documented exit codes:
-
-====  ========================================================================
-code  meaning
-====  ========================================================================
-0     done: result.npz, scene.blend, motion.bvh, verify/, report.html written
-1     internal error (a bug: the traceback is printed)
-2     bad input: missing or unreadable video, annotations, truth or camera; bad option
-3     annotations needed (phase one): the set-up marks or the keyframes are to be
-      annotated in the annotation file, whose template was written
-4     the output folder holds another run's results (use ``--overwrite``)
-5     the annotation file does not cover the keyframes this run chose; the missing
-      frames are named and ``annotations.todo.json`` lists them
-130   cancelled (Ctrl+C)
-====  ========================================================================
+:class:`BatchError` carrying one of the exit codes documented in :mod:`runner` (the
+package's docstring; README, "The batch mode").
 
 Frame numbers in the annotation file are those of the whole video (or image folder);
 with ``--frames A:B`` the run works on rows ``0 .. B-A-1`` internally (result arrays are
