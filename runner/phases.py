@@ -158,9 +158,8 @@ def _reconstruct_key(state: RunState) -> str:
 def _reconstruct_once(state: RunState, ann_local, result_path, progress) -> dict:
     """Phase two, or the ``result.npz`` it already wrote from the same inputs and code."""
     out = state.settings.out
-    # The key is worked out only when there is a stamp to compare with: hashing the code first
-    # would move the heap under the first run's arrays, and the transfer's float sums are not
-    # yet bit-stable under a change of alignment (about 1e-7 px; BENCHMARKS.md).
+    # The key is worked out only when there is a stamp to compare with: a first run hashes
+    # nothing it does not need.
     if stamps.has(out, "reconstruct"):
         if stamps.is_done(out, "reconstruct", _reconstruct_key(state), outputs=("result.npz",)):
             state.log(f"reconstruct: {result_path} is up to date (same annotations, options and code)")

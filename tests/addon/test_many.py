@@ -37,17 +37,11 @@ def test_manifest_lines_paths_comments_and_bad_lines(tmp_path):
 
 
 def _same_result(a: Path, b: Path):
-    """Equal, floats to 1e-5 in their own units (m, px, quaternion components), a tenth of the
-    printed precision: an analysis run beside another process is not bit-stable (the features'
-    float sums under another memory layout; BENCHMARKS.md), which moved results by up to
-    3e-8 m and 1.2e-6 px in these runs."""
+    """Equal bit for bit: a run inside a Dask worker gives the sequential run's result.npz."""
     x, y = np.load(a), np.load(b)
     assert sorted(x.files) == sorted(y.files)
     for k in x.files:
-        if x[k].dtype.kind == "f":
-            np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-5, err_msg=k)
-        else:
-            assert np.array_equal(x[k], y[k]), k
+        assert x[k].dtype == y[k].dtype and x[k].tobytes() == y[k].tobytes(), k   # bit for bit
 
 
 @pytest.mark.slow

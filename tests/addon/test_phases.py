@@ -1,10 +1,6 @@
 """The batch's phases run apart in one output folder, skip when unchanged, and restart after a kill.
 
-Runs that share one analysis (the same ``cache/``) give the same ``result.npz``.  The
-comparisons allow 1e-9 in the arrays' own units: the analysis' float sums are not bit-stable
-under a change of memory alignment, so an analysis computed in another process can differ in
-the last bits (BENCHMARKS.md, "The layout refactor moves no number"); sharing the cache keeps
-that out, and what is left is far below any printed figure.
+Phases run apart give the whole run's ``result.npz``, bit for bit.
 """
 import shutil
 import signal
@@ -35,10 +31,7 @@ def _same_result(a: Path, b: Path):
     x, y = np.load(a), np.load(b)
     assert sorted(x.files) == sorted(y.files)
     for k in x.files:
-        if x[k].dtype.kind == "f":
-            np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-9, err_msg=k)
-        else:
-            assert np.array_equal(x[k], y[k]), k
+        assert x[k].dtype == y[k].dtype and x[k].tobytes() == y[k].tobytes(), k   # bit for bit
 
 
 def _share_analysis(src: Path, out: Path):
