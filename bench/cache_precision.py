@@ -46,9 +46,14 @@ def compare(cache: Path, fkey: str, fps: float, alpha: float) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cache", required=True, type=Path)
+    ap.add_argument("--cache", type=Path, help="an analysis cache (default: the bench's long_1800 run)")
     ap.add_argument("--alpha", type=float, default=0.95)
     args = ap.parse_args(argv)
+    if args.cache is None:       # as a stage of make bench: the long sequence's analysis
+        args.cache = Path(__file__).resolve().parents[1] / "out" / "bench" / "runs" / "long_1800" / "cache"
+        if not args.cache.is_dir():
+            print(f"no analysis cache at {args.cache} (run the whole-method bench first, or pass --cache)")
+            return 0
     for meta in sorted(args.cache.glob("analysis-*.json")):
         info = json.loads(meta.read_text())
         print(json.dumps(compare(args.cache, info["features"], float(info["fps"]), args.alpha), indent=1))

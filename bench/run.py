@@ -290,7 +290,7 @@ def main(argv=None) -> int:
             print(f"\n=== bench/{module_name}.py ===", flush=True)
             try:
                 figs = run_stage(module_name, scenes)
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:   # one stage's argparse exit must not end the bench
                 traceback.print_exc()
                 stage_sections.append(f"### bench/{module_name}.py\n\nfailed: `{type(exc).__name__}: {str(exc)[:300]}`\n")
                 continue
