@@ -118,14 +118,18 @@ def residual_jacobian(prior: PosePrior, directions, component=None):
         ``d r / d directions`` (the directions taken as free 3-vectors, not renormalised).
     """
     d = np.asarray(directions, float)
-    c = prior.components(features(d)) if component is None else np.asarray(component)
+    x = features(d)
+    c = prior.components(x) if component is None else np.asarray(component)
     h = 1e-6
     steps = np.eye(3 * L).reshape(3 * L, L, 3) * h                     # (3L, L, 3)
-    cc = np.broadcast_to(np.asarray(c)[..., None], d.shape[:-2] + (3 * L,))
-    jac = (residual(prior, d[..., None, :, :] + steps, cc)
-           - residual(prior, d[..., None, :, :] - steps, cc)) / (2 * h)   # (..., 3L, D + 1)
+    # The whitening is linear for a fixed component: only the features need differencing.
+    jx = (features(d[..., None, :, :] + steps) - features(d[..., None, :, :] - steps)) / (2 * h)  # (..., 3L, D)
+    U = prior.prec_chol[c]                                              # (..., D, D)
+    jw = np.einsum("...ed,...kd->...ek", U, jx)                        # (..., D, 3L); einsum, not BLAS
     r = residual(prior, d, c)
-    return r, np.swapaxes(jac, -1, -2).reshape(r.shape + (L, 3))
+    jac = np.concatenate([jw, np.zeros(jw.shape[:-2] + (1, 3 * L))], axis=-2)   # the constant row
+    return r, jac.reshape(r.shape + (L, 3))
+
 
 
 def _npy(arr) -> bytes:
