@@ -64,7 +64,10 @@ def score(pred: np.ndarray, truth: np.ndarray) -> dict:
             "median_px": float(np.median(err)), "height_px": float(np.median(H))}
 
 
-def run(out: Path, video: Path = VIDEO, log=print) -> dict:
+def run(out: Path = None, video: Path = VIDEO, log=print) -> dict:
+    out = Path(out) if out is not None else ROOT / "out" / "bench" / "real"
+    if not Path(video).exists():
+        return {"skipped": f"{video} not found"}
     out.mkdir(parents=True, exist_ok=True)
     ann = out / "annotations.json"
     ann.write_text(KEYFRAMES.read_text())

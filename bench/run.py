@@ -173,6 +173,19 @@ def clip_table(name: str, fig: dict) -> str:
 
 
 # ------------------------------------------------------------------------------ stage benches
+DEFAULT_SCENE = ROOT / "out" / "scenes" / "cmu_002_07_300"
+"""The 300-frame scene the stage benchmarks default to (bench/keyframes, localise, metrics, ...)."""
+
+
+def default_scene(size: str, log=print) -> Path:
+    """Build (or reuse) :data:`DEFAULT_SCENE`: frames 0:300 of cmu_002_07 at 30 fps."""
+    from keypose.addon import demo
+    bvh = SHARED_MOCAP / "cmu_002_07.bvh"
+    scene, _, _ = demo.ensure_scene(bvh, DEFAULT_SCENE, ["--fps", "30", "--frames", "0:300", "--size", size],
+                                    log=log, nice=True)
+    return scene
+
+
 def stage_modules() -> list:
     """bench/<stage>.py files that are benchmarks (define run() or main()), not helpers."""
     found = []
@@ -286,6 +299,7 @@ def main(argv=None) -> int:
             sections.append(table)
             publish(False)
     if not args.no_stages:
+        default_scene(args.size)
         for module_name in stage_modules():
             print(f"\n=== bench/{module_name}.py ===", flush=True)
             try:
