@@ -43,6 +43,7 @@ from keypose.engine import annotate_sim, metrics  # noqa: E402
 from keypose.engine import camera_motion as cm  # noqa: E402
 from keypose.engine.contact import FEET  # noqa: E402
 from keypose.engine.frames import open_frames  # noqa: E402
+from keypose.engine.geometry import umeyama  # noqa: E402
 from keypose.engine.ground import metres_per_unit, world_arrays  # noqa: E402
 from keypose.engine.reconstruct import reconstruct  # noqa: E402
 from keypose.engine.skeleton import J, ROOT  # noqa: E402
@@ -66,17 +67,6 @@ def skate_mm(world_feet, contact) -> float:
     both = contact[1:] & contact[:-1]
     d = np.linalg.norm(np.diff(world_feet, axis=0), axis=-1)
     return float(d[both].mean() * 1000) if both.any() else float("nan")
-
-
-def similarity(src, dst):
-    """Umeyama similarity (s, R, t) with ``dst ~ s R src + t`` (points (M, 3))."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()
-    return s, R, mu_d - s * R @ mu_s
 
 
 def camera_figures(est, truth) -> dict:
@@ -116,7 +106,7 @@ def camera_figures(est, truth) -> dict:
 def world_figures(tag, world, truth, contact_true) -> dict:
     jw = world["joints_world"]
     feet = jw[:, list(FEET)]
-    s, R, t = similarity(jw.reshape(-1, 3), truth["joints_world"].reshape(-1, 3))
+    s, R, t = umeyama(jw.reshape(-1, 3), truth["joints_world"].reshape(-1, 3))
     aligned = s * jw @ R.T + t
     path_err = np.linalg.norm(aligned[:, ROOT] - truth["joints_world"][:, ROOT], axis=-1)
     wa = np.linalg.norm(aligned - truth["joints_world"], axis=-1).mean(axis=1)

@@ -28,13 +28,10 @@ DEFAULT_SCENE = ROOT / "out" / "bench" / "scenes" / "cmu_002_07"
 
 def _similarity_residual(got, want):
     """(n, J) distances, in got's units, after the best similarity taking want onto got (Umeyama)."""
+    from keypose.engine.geometry import umeyama
     a, b = want.reshape(-1, 3), got.reshape(-1, 3)
-    ma, mb = a.mean(0), b.mean(0)
-    u, s, vt = np.linalg.svd((b - mb).T @ (a - ma))
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    r = u @ d @ vt
-    scale = np.trace(np.diag(s) @ d) / np.sum((a - ma) ** 2)
-    return np.linalg.norm(scale * (a - ma) @ r.T + mb - b, axis=1).reshape(got.shape[:2])
+    scale, r, t = umeyama(a, b)
+    return np.linalg.norm(scale * a @ r.T + t - b, axis=1).reshape(got.shape[:2])
 
 
 def retarget_figures(joints_cam, rig_name):

@@ -11,6 +11,10 @@ pair ``(a, b)`` with ``z' = a z + b`` for ``z = x + iy``.  Three ways to get one
 * :func:`fit_similarity`: robust weighted least squares over many points per frame (the
   interpolation's control-point ranking, the refinement's scale and translation).
 
+:func:`umeyama` is the one least-squares similarity of point sets in any dimension
+(``(s, R, t)``, a proper rotation): the ground path against the truth, a retargeted rig
+against the result.
+
 Quaternions are (w, x, y, z); :func:`hemisphere_continuous` is the one sign rule for
 tracks of them (result link rotations, Blender keys).
 """
@@ -131,6 +135,40 @@ def fit_similarity(src: np.ndarray, dst: np.ndarray, weight: np.ndarray, rotatio
         w = w0 * np.minimum(1.0, c / np.maximum(r, 1e-300))
     residual = np.where(w0 > 0, r, np.nan)
     return a, b, residual, ok
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray):
+    """The similarity taking ``src`` onto ``dst`` in least squares (Umeyama 1991), no reflection.
+
+    Parameters
+    ----------
+    src, dst : ndarray of shape (M, D)
+        Corresponding points, any dimension ``D``.
+
+    Returns
+    -------
+    s : float
+    R : ndarray of shape (D, D)
+        Proper rotation (det +1).
+    t : ndarray of shape (D,)
+        ``dst ~ s * src @ R.T + t``.
+
+    Examples
+    --------
+    >>> src = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+    >>> s, R, t = umeyama(src, 3 * src[:, ::-1] * [1, -1] + 5)     # turned 90 degrees, x3, moved
+    >>> round(s, 6), R.round(6).tolist(), t.round(6).tolist()
+    (3.0, [[0.0, 1.0], [-1.0, 0.0]], [5.0, 5.0])
+    """
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.ones(len(S))
+    D[-1] = np.sign(np.linalg.det(U @ Vt)) or 1.0     # flip the weakest axis rather than reflect
+    R = (U * D) @ Vt
+    s = float((S * D).sum() / max((a ** 2).sum(1).mean(), 1e-12))
+    return s, R, mu_d - s * R @ mu_s
 
 
 def hemisphere_continuous(quats: np.ndarray, positive_first: bool = True) -> np.ndarray:

@@ -7,18 +7,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .geometry import umeyama
+
 _COLOURS = ((200, 90, 30), (40, 40, 220), (60, 160, 60))     # BGR: estimate, truth, more
-
-
-def similarity_2d(src, dst):
-    """(s, R (2, 2), t) with ``dst ~ s R src + t`` (Umeyama, points (M, 2), proper rotation)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / max((a ** 2).sum(1).mean(), 1e-12))
-    return s, R, mu_d - s * R @ mu_s
 
 
 def path_from_above(paths, contact_points=None, size=(640, 640), margin=40):
@@ -92,7 +83,7 @@ def world_path_section(arrays, truth=None):
     note = "The pelvis's path over the ground, from above, in the estimate's world (metres)."
     if truth is not None and "joints_world" in truth and len(truth["joints_world"]) == len(jw):
         tp = np.asarray(truth["joints_world"], float)[:, ROOT, :2]
-        s, R, t = similarity_2d(tp, est)
+        s, R, t = umeyama(tp, est)
         paths.append(("truth, one similarity fit", s * tp @ R.T + t))
         err = np.linalg.norm(paths[1][1] - est, axis=1)
         note += f" Truth aligned by one 2D similarity: median distance {np.median(err):.2f} m."
