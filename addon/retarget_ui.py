@@ -13,7 +13,7 @@ from bpy.props import (CollectionProperty, EnumProperty, IntProperty, PointerPro
 from ..engine import EngineError
 from ..engine import retarget as rt
 from ..engine.skeleton import JOINT_NAMES
-from . import jobs
+from . import jobs, paths
 
 USER_MAPS = "keypose/bone_maps"
 
@@ -93,6 +93,14 @@ class KEYPOSE_UL_bone_map(bpy.types.UIList):
         row.prop(item, "anchor", text="")
 
 
+def _need_rig(cls, context) -> bool:
+    state = getattr(context.scene, "keypose_retarget", None)
+    if state is None or state.rig is None:
+        cls.poll_message_set("pick your rig first (Retarget > Rig)")
+        return False
+    return True
+
+
 class KEYPOSE_OT_bone_map_detect(bpy.types.Operator):
     """Fill the bone map from the preset that fits the rig's bone names"""
     bl_idname = "keypose.bone_map_detect"
@@ -101,11 +109,7 @@ class KEYPOSE_OT_bone_map_detect(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        state = getattr(context.scene, "keypose_retarget", None)
-        if state is None or state.rig is None:
-            cls.poll_message_set("pick your rig first")
-            return False
-        return True
+        return _need_rig(cls, context)
 
     def execute(self, context):
         state = context.scene.keypose_retarget
@@ -191,12 +195,10 @@ class KEYPOSE_OT_retarget(jobs.JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        state = getattr(context.scene, "keypose_retarget", None)
-        if state is None or state.rig is None:
-            cls.poll_message_set("pick your rig first (Retarget > Rig)")
+        if not _need_rig(cls, context):
             return False
         s = getattr(context.scene, "keypose", None)
-        if s is None or not Path(bpy.path.abspath(s.result_path)).exists():
+        if s is None or not paths.resolve(s.result_path).exists():
             cls.poll_message_set("no result file yet (Reconstruct or Load Result first)")
             return False
         return True
@@ -205,7 +207,7 @@ class KEYPOSE_OT_retarget(jobs.JobOperator, bpy.types.Operator):
         from ..engine import results
         from . import retarget, tracks
         state, s = context.scene.keypose_retarget, context.scene.keypose
-        result = results.load(Path(bpy.path.abspath(s.result_path)))
+        result = results.load(paths.resolve(s.result_path))
         start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else context.scene.frame_start
         gen = retarget.bake(context, state.rig, result, from_ui(state), frame_start=start, report=self.report)
 
