@@ -90,9 +90,20 @@ def _prior_terms(lift, prior, lift_info) -> tuple:
     """The pose prior as a residual block of the refinement, when the key poses used it."""
     if lift != "map" or str(lift_info.get("lift_method", "")) != "map":
         return ()
-    from .prior import model
     from .prior.term import PosePriorTerm
-    return (PosePriorTerm(prior if isinstance(prior, model.PosePrior) else model.load(prior)),)
+    return (PosePriorTerm(prior),)      # loaded by _loaded_prior: the key poses used it
+
+
+def _loaded_prior(prior):
+    """The prior read once for the key poses and the refinement; as given when it cannot be
+    read (the MAP lift then warns and falls back to Taylor's rule)."""
+    from .prior import model
+    if isinstance(prior, model.PosePrior):
+        return prior
+    try:
+        return model.load(prior)
+    except EngineError:
+        return prior
 
 
 def _lengths(choice, annotations, x2, conf, fps):
@@ -200,6 +211,8 @@ def reconstruct(joints_2d, confidence, keyframes, annotations, solver="lsq", T=N
     report(progress, 0, 100, "3D key poses")
     if lift not in LIFTS:
         raise EngineError(f"unknown lift {lift!r}; choose one of {LIFTS}")
+    if lift == "map":
+        prior = _loaded_prior(prior)
     key_frames, key_3d, key_s, lengths, lift_info = _key_poses(
         annotations, keyframes, n, lengths, centre, click_noise, lift, prior)
     report(progress, 5, 100, "interpolating key poses")
