@@ -124,7 +124,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
     outcome.timings["total"] = time.monotonic() - t_run
     outcome.headline["wall_time_s"] = outcome.timings["total"]
     state.timed("report", write_report, settings, state.source, state.analysis, arrays, outcome, per_frame,
-                state.sheet_path)
+                state.sheet_path, state.truth)
     outcome.paths["report"] = settings.out / "report.html"
     write_run_file(settings, "done" if phase == "all" else f"{phase} done", headline=jsonable(outcome.headline),
                    timings=outcome.timings)

@@ -60,8 +60,8 @@ def write_keyframe_sheet(source, analysis, parts: dict, path: Path) -> Path:
 
 
 def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Outcome,
-                 per_frame: dict, sheet_path: Path) -> Path:
-    """``report.html`` from what the run holds."""
+                 per_frame: dict, sheet_path: Path, truth: dict = None) -> Path:
+    """``report.html`` from what the run holds (``truth``: the run's scene truth, its frames)."""
     from . import report
     pics = {k: Path(v) for k, v in (getattr(analysis, "pictures", None) or {}).items() if Path(v).exists()}
     matrices = {f"{part} body D": pics[f"matrix_{part}"] for part in ("upper", "lower") if f"matrix_{part}" in pics}
@@ -99,7 +99,7 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
               "back) that the input view cannot show.", [(Path(check), "check views")])] \
         if check and Path(check).exists() else []
     from ..engine.path_picture import world_path_section   # the path seen from above
-    extra += world_path_section(arrays, dict(np.load(settings.truth)) if settings.truth is not None else None)
+    extra += world_path_section(arrays, truth)
     return report.build_report(settings.out / "report.html", title=f"Keypose Mocap: {settings.video.name}",
                                headline=headline, matrices=matrices, occurrence=occurrence, keyframe_sheets=sheets,
                                per_frame_error=per_frame or None,
