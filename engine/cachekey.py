@@ -1,4 +1,5 @@
-"""What the analysis cache is keyed on: the video's content, not where it lies or when it was touched.
+"""What the caches are keyed on: the video's content, not where it lies or when it was touched;
+and the code that computed them (:func:`code_version`).
 
 A moved, copied or touched video keeps its cache; a frame whose pixels change gets new
 features.  The key hashes, per file behind the source (each image of a folder, or the video
@@ -70,3 +71,28 @@ def content_key(source) -> str:
     else:
         _sample(h, Path(getattr(source, "path", "")), VIDEO_EDGE, VIDEO_BLOCKS, VIDEO_BLOCK)
     return h.hexdigest()
+
+
+def code_version(names, seed="") -> str:
+    """Hash of the engine's source files a cache depends on: a changed method recomputes it.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Engine modules (``"frst"``) or packages (``"localise"``: every file of it).
+    seed : str
+        Mixed in first (a stage's format version).
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    engine = Path(__file__).resolve().parent
+    h = hashlib.sha1(str(seed).encode())
+    for name in names:
+        files = sorted((engine / name).glob("*.py")) if (engine / name).is_dir() else [engine / f"{name}.py"]
+        for f in files:
+            if f.exists():
+                h.update(f.read_bytes())
+    return h.hexdigest()[:16]

@@ -237,10 +237,9 @@ def _interpolate(R, f, ok):
 
 
 def _cache_key(source, boxes, focal_px) -> str:
-    from .cachekey import content_key  # the frames' content, not their path or times
+    from .cachekey import code_version, content_key  # the frames' content and the estimator's code
     digest = hashlib.sha1(np.ascontiguousarray(np.asarray(boxes, np.float64)).tobytes()).hexdigest()
-    code = hashlib.sha1(b"".join(Path(__file__).with_name(f).read_bytes()
-                                 for f in ("camera_motion.py", "background_track.py"))).hexdigest()[:16]
+    code = code_version(("camera_motion", "background_track"))
     return json.dumps({"version": VERSION, "code": code, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "boxes": digest, "focal_px": focal_px}, sort_keys=True)

@@ -34,15 +34,10 @@ def _hash(*parts) -> str:
 
 def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
-    here = Path(__file__).resolve().parents[1]   # engine/
-    h = hashlib.sha1(str(VERSION).encode())
-    for name in ("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "keyframeset", "selection_checks",
-                 "keyframe_choice", "setup_check", "person", "person_gate", "analyse", "geometry"):
-        files = sorted((here / name).glob("*.py")) if (here / name).is_dir() else [here / f"{name}.py"]
-        for f in files:
-            if f.exists():
-                h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+    from ..cachekey import code_version
+    return code_version(("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "keyframeset",
+                         "selection_checks", "keyframe_choice", "setup_check", "person", "person_gate", "analyse",
+                         "geometry"), seed=VERSION)
 
 
 def _setup_json(setup: dict) -> dict:

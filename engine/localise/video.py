@@ -91,21 +91,10 @@ class _Follower:
             self.scale = float(np.clip(self.scale, 0.6 * self.height0, 1.6 * self.height0))
 
 
-def _code_version() -> str:
-    """Hash of the code the tracks depend on: a changed tracker or set-up check recomputes them."""
-    import hashlib
-    engine = Path(__file__).resolve().parents[1]
-    h = hashlib.sha1()
-    for f in sorted((engine / "localise").glob("*.py")) + [engine / f"{m}.py" for m in (
-            "frst", "setup_check", "person", "person_gate")]:
-        if f.exists():
-            h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def _cache_key(source, setup: dict) -> str:
-    from ..cachekey import content_key  # the frames' content, not their path or times
-    return json.dumps({"version": VERSION, "code": _code_version(), "content": content_key(source), "n": len(source),
+    from ..cachekey import code_version, content_key  # the frames' content and the tracker's code
+    code = code_version(("localise", "frst", "setup_check", "person", "person_gate"))
+    return json.dumps({"version": VERSION, "code": code, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "fps": float(source.fps),
                        "setup": {k: (v if k == "frame" else [float(x) for x in v]) for k, v in setup.items()
