@@ -310,11 +310,11 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
         missing = ann.missing(wanted)
         if missing:
             raise EngineError(f"keyframes without annotation: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
-        out, solver, mode = str(abspath(s.result_path)), s.solver, s.key_mode
+        out, solver, mode, height = str(abspath(s.result_path)), s.solver, s.key_mode, s.subject_height
 
         def compute(progress):   # the batch's own phase functions (runner.phases), on the worker thread
             from ..runner.phases import reconstruct_video
-            return reconstruct_video(inputs, ann, out, solver=solver, progress=progress)
+            return reconstruct_video(inputs, ann, out, solver=solver, person_height=height, progress=progress)
 
         def apply(context, result):
             key_result(context, result, mode=mode, report=self.report)

@@ -14,6 +14,7 @@ rows of the range; ``result.npz`` holds ``first_frame = A``).
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -397,8 +398,9 @@ def reconstruct_arrays(source, analysis, annotations, *, solver: str = "lsq", jo
 
 
 def reconstruct_video(inputs: dict, annotations, result_path, *, solver: str = "lsq", joints_2d: str = "transfer",
-                      progress=None) -> dict:
-    """The panel's Reconstruct, on one progress bar: analysis (cached), 2D joints, 3D, ``result.npz``.
+                      person_height: float = 1.75, progress=None) -> dict:
+    """The panel's Reconstruct, on one progress bar: analysis (cached), 2D joints, 3D, the world
+    arrays, ``result.npz``.
 
     ``inputs`` are :func:`analyse_video`'s keywords (``video``, ``setup``, ``cache_dir``,
     ``alpha``, ``T``, ``beta``, ``shared``, ``fps``); returns the saved result arrays.
@@ -408,9 +410,21 @@ def reconstruct_video(inputs: dict, annotations, result_path, *, solver: str = "
     analysis = analyse_video(progress=prog.scaled(progress, 0.0, 0.2), **inputs)
     source = open_frames(inputs["video"], fps=inputs.get("fps"))
     arrays = reconstruct_arrays(source, analysis, annotations, solver=solver, joints_2d=joints_2d,
-                                progress=progress, spans=((0.2, 0.6), (0.6, 1.0)))
+                                progress=progress, spans=((0.2, 0.5), (0.5, 0.8)))
+    world, _notes = world_arrays(source, analysis, arrays, height_m=person_height, focal_px=None,
+                                 cache=Path(inputs["cache_dir"]) / "camera-motion.npz",
+                                 progress=prog.scaled(progress, 0.8, 1.0))
+    arrays.update(world)
     results.save(result_path, **arrays)
     return arrays
+
+
+def world_arrays(source, analysis, arrays: dict, *, height_m: float, focal_px, cache, progress=None):
+    """Camera motion and the world-frame arrays (:func:`engine.world.world_stage`), for the
+    panel and the batch: ``(arrays, notes)``."""
+    from ..engine.world import world_stage
+    return world_stage(source, analysis.localisation.bbox, arrays, source.fps, height_m=height_m,
+                       focal_px=focal_px, cache=cache, progress=progress)
 
 
 def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
@@ -427,13 +441,12 @@ def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
 
 
 def world_phase(state: RunState, arrays: dict, progress=None) -> dict:
-    """Camera motion and the world-frame arrays (engine.world); notes go to the log."""
-    from ..engine.world import world_stage
-    st, source = state.settings, state.source
+    """:func:`world_arrays` for the batch: notes go to the log, engine errors become exit code 2."""
+    st = state.settings
     try:
-        world, notes = world_stage(source, state.analysis.localisation.bbox, arrays, source.fps,
-                                   height_m=st.person_height, focal_px=st.focal_px,
-                                   cache=st.out / "cache" / "camera-motion.npz", progress=progress)
+        world, notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
+                                    focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
+                                    progress=progress)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"world placement: {exc}") from None
     for note in notes:

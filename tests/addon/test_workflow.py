@@ -171,6 +171,8 @@ def test_reconstruct_keys_the_result_and_exports(clip, truth, cache_dir, tmp_pat
     annotate(clip, truth, [key[-1]])
     assert bpy.ops.keypose.reconstruct() == {'FINISHED'}
     result = results.load(tmp_path / "result.npz")
+    # The batch's run path: its first frame and the world arrays (the scene's camera is seen).
+    assert int(result["first_frame"]) == 0 and result["joints_world"].shape == result["joints_3d"].shape
     obj = bpy.data.objects[armature.ARMATURE_NAME]
     M = armature.fixed_transform()
     scale = np.abs(result["joints_3d"]).max()
