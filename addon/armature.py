@@ -12,21 +12,13 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..engine import EngineError
-from ..engine.results import STATUS_NAMES
 from ..engine.skeleton import JOINT_NAMES, LINK_NAMES, LINKS, L
-from ..engine import slerp_keys
-from ..runner import posemath
-from . import anim_compat
+from ..runner import keyplan, posemath
+from ..runner.keyplan import (  # noqa: F401  (the names the add-on and its tests use)
+    CONFIDENCE_PROP, DENSE_ACTION, LOW_CONFIDENCE, REFINE_ACTION, ROOT_BONE, SPARSE_ACTION, result_link_quats)
 
 ARMATURE_NAME = "Keypose Skeleton"
 BODY_NAME = "Keypose Body"
-ROOT_BONE = "pelvis"
-DENSE_ACTION = "Keypose Motion"
-SPARSE_ACTION = "Keypose Key Poses"
-REFINE_ACTION = "Keypose Refinement"
-CONFIDENCE_PROP = "keypose_confidence"
-LOW_CONFIDENCE = 0.5
-"""Joints below this transfer confidence count as low (confidence is in [0, 1])."""
 
 
 def _matrix(m: np.ndarray) -> Matrix:
@@ -183,46 +175,9 @@ def build_body(context, armature, lengths: np.ndarray, name: str = BODY_NAME):
     return body
 
 
-def result_link_quats(result: dict) -> np.ndarray:
-    """(N, L, 4) link rotations of a result: its ``link_quats`` or ones computed from joints."""
-    if "link_quats" in result:
-        return np.asarray(result["link_quats"], float)
-    # Joints fix each link's direction, not its twist; the engine's own choice (twist
-    # transported along time, as reconstruct() uses) keeps the keys continuous.
-    from ..engine.interpolate import link_quaternions
-    return link_quaternions(result["joints_3d"])
-
-
-def _key_pose(curves, frames, local_q, root_loc, stretch=None, interpolation="LINEAR", rotations=None) -> None:
-    """Key every bone; ``rotations`` (per bone ``(frames, (n, 4) quats)``) overrides the shared frames."""
-    for k, bone in enumerate(LINK_NAMES):
-        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].rotation_quaternion'
-        at, q = rotations[k] if rotations is not None else (frames, local_q[:, k])
-        for i in range(4):
-            anim_compat.key_curve(curves, path, i, bone, at, q[:, i], interpolation)
-        if stretch is not None and k in stretch:
-            path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].scale'
-            anim_compat.key_curve(curves, path, 1, bone, frames, stretch[k], interpolation)
-    path = f'pose.bones["{ROOT_BONE}"].location'
-    for i in range(3):
-        anim_compat.key_curve(curves, path, i, ROOT_BONE, frames, root_loc[:, i], interpolation)
-
-
-def _root_locations(joints_3d: np.ndarray) -> np.ndarray:
-    """(N, 3) root bone ``location`` putting the pelvis bone's head on the result's pelvis.
-
-    A pose bone's location is in its rest frame; the root rests at the origin along
-    ``REST_DIRECTION`` with its z toward the camera (see :func:`build_armature`).
-    """
-    from ..engine.skeleton import ROOT
-    r0 = np.column_stack([np.cross(posemath.REST_DIRECTION, posemath.BONE_ROLL_AXIS),
-                          posemath.REST_DIRECTION, posemath.BONE_ROLL_AXIS])
-    return np.asarray(joints_3d, float)[:, ROOT] @ r0     # rows of r0.T @ p
-
-
 def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode: str = "DENSE",
                  report=print) -> dict:
-    """Key the armature so its pose at every frame is the result's.
+    """Key ``armature`` so its pose at every frame is the result's (blocking).
 
     Parameters
     ----------
@@ -237,138 +192,22 @@ def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode:
         ``DENSE``: one action with a key on every frame (the engine's slerped rotations).
         ``SPARSE``: an NLA track of keys on the control points (editable key poses, plus
         the fewest rotation keys between them that make Blender's interpolation slerp
-        within 0.1 degrees, :mod:`.slerp_keys`) under a ``COMBINE`` track holding the
+        within 0.1 degrees, :mod:`engine.slerp_keys`) under a ``COMBINE`` track holding the
         per-frame refinement, so the two together give the same pose as the dense keys.
         Confidence curves go in the key-pose action.  The other mode's actions are removed.
+        The curves are :func:`runner.keyplan.plan_keys`'s, written by :mod:`.keying`.
 
     Returns
     -------
     dict
         ``frames`` (first, last), ``keys`` written, ``low_confidence`` joint names.
     """
-    x3 = np.asarray(result["joints_3d"], float)
-    n = x3.shape[0]
-    if n == 0:
-        raise EngineError("result has no frames to key")
-    local_q = posemath.local_bone_quats(result_link_quats(result))
-    root_loc = _root_locations(x3)
-    stretch = _stretch(armature, x3)
-    frames = frame_start + np.arange(n, dtype=np.float64)
-    if mode not in ("DENSE", "SPARSE"):
-        raise EngineError(f"unknown keying mode {mode!r}; use 'DENSE' or 'SPARSE'")
-    ad = armature.animation_data or armature.animation_data_create()
-    for track in list(ad.nla_tracks):
-        if track.name.startswith("Keypose"):
-            ad.nla_tracks.remove(track)
-    # The other mode's actions would be left with no user: remove them.
-    for name in (SPARSE_ACTION, REFINE_ACTION) if mode == "DENSE" else (DENSE_ACTION,):
-        if bpy.data.actions.get(name) is not None:
-            bpy.data.actions.remove(bpy.data.actions[name])
-    keys = 0
-    if mode == "DENSE":
-        action = anim_compat.new_action(DENSE_ACTION)
-        anim_compat.assign(armature, action)
-        _key_pose(anim_compat.fcurves_for(action, armature), frames, local_q, root_loc, stretch)
-        keys = n * (4 * L + 3 + len(stretch))
-    else:
-        control = _control_rows(result, n)
-        base_q = posemath.hemisphere_continuous(local_q[control])
-        # Extra keys so the key poses alone interpolate as slerp (Blender's channels nlerp).
-        rotations = [slerp_keys.slerp_keys(frames[control], base_q[:, k]) for k in range(L)]
-        action = sparse = anim_compat.new_action(SPARSE_ACTION)
-        _key_pose(anim_compat.fcurves_for(sparse, armature), frames[control], base_q, root_loc[control],
-                  {k: v[control] for k, v in stretch.items()}, rotations=rotations)
-        # What Blender evaluates from LINEAR per-component keys: lerp, then normalise.
-        lerp_q = np.stack([slerp_keys.channel_interp(t, q, frames) for t, q in rotations], axis=1)
-        lerp_loc = np.stack([np.interp(frames, frames[control], root_loc[control, i]) for i in range(3)], 1)
-        delta = _quat_mul(_quat_conj(lerp_q), local_q)
-        refine = anim_compat.new_action(REFINE_ACTION)
-        # COMBINE multiplies scales: the layer holds the ratio to the interpolated base.
-        lerp_stretch = {k: np.interp(frames, frames[control], v[control]) for k, v in stretch.items()}
-        _key_pose(anim_compat.fcurves_for(refine, armature), frames,
-                  posemath.hemisphere_continuous(delta), root_loc - lerp_loc,
-                  {k: stretch[k] / lerp_stretch[k] for k in stretch})
-        anim_compat.assign(armature, None)
-        for act, blend in ((sparse, 'REPLACE'), (refine, 'COMBINE')):
-            track = ad.nla_tracks.new()
-            track.name = act.name
-            strip = track.strips.new(act.name, int(frames[0]), act)
-            anim_compat.strip_action(strip, act, armature)
-            strip.blend_type = blend
-            strip.extrapolation = 'HOLD' if blend == 'REPLACE' else 'NOTHING'
-        keys = sum(4 * len(t) for t, _ in rotations) + (len(control) + n) * (3 + len(stretch)) + n * 4 * L
-    low = mark_confidence(armature, result, frames, action)
-    scene = context.scene
-    scene.frame_start, scene.frame_end = int(frames[0]), int(frames[-1])
-    report({'INFO'}, f"keyed {armature.name}: {n} frames, {keys} keys ({mode.lower()})")
-    return {"frames": (int(frames[0]), int(frames[-1])), "keys": keys, "low_confidence": low}
-
-
-def _stretch(armature, joints_3d: np.ndarray) -> dict:
-    """``{link: (N,) y scale}`` for bones whose length in the result differs from the rest.
-
-    Results of the 3D stage have fixed limb lengths and need none; other sources (e.g. a
-    scene's truth mapped from a finer skeleton) are reproduced exactly by stretching.
-    """
-    d = np.linalg.norm(joints_3d[:, LINKS[:, 1]] - joints_3d[:, LINKS[:, 0]], axis=2)
+    from . import keying
     rest = np.array([armature.data.bones[name].length for name in LINK_NAMES])
-    ratio = d / rest
-    return {k: ratio[:, k] for k in range(L) if np.max(np.abs(ratio[:, k] - 1.0)) > 1e-6}
-
-
-def _control_rows(result: dict, n: int) -> np.ndarray:
-    """Rows keyed in the sparse variant: control points (3D key poses) plus both ends."""
-    if "status" in result:
-        rows = np.flatnonzero(np.asarray(result["status"]) == STATUS_NAMES.index("control_point"))
-    else:
-        rows = np.asarray(result["annotated_frames"], dtype=np.intp)
-    rows = rows[(rows >= 0) & (rows < n)]
-    return np.unique(np.concatenate([[0, n - 1], rows]))
-
-
-def _quat_conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (..., 4) wxyz arrays."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def mark_confidence(armature, result: dict, frames: np.ndarray, action=None) -> list:
-    """Show transfer confidence on the bones; return the joints that are often low.
-
-    Each bone gets a keyed custom property ``keypose_confidence`` in ``action`` (default
-    the active one; the key-pose track's in key-poses mode) (its end joint's confidence per frame, visible in the sidebar and the Graph Editor), and bones whose
-    end joint is below :data:`LOW_CONFIDENCE` on more than a tenth of the frames are
-    coloured red (green otherwise).
-    """
-    if "confidence" not in result:
-        return []
-    conf = np.asarray(result["confidence"], float)
-    low = []
-    ad = armature.animation_data
-    if action is None and ad is not None:
-        action = ad.action
-    curves = anim_compat.fcurves_for(action, armature) if action is not None else None
-    for k, (_, c) in enumerate(LINKS):
-        bone = LINK_NAMES[k]
-        pb = armature.pose.bones[bone]
-        pb[CONFIDENCE_PROP] = float(np.mean(conf[:, c]))
-        is_low = np.mean(conf[:, c] < LOW_CONFIDENCE) > 0.1
-        if is_low:
-            low.append(JOINT_NAMES[c])
-        if hasattr(pb, "color"):  # bone colours exist from Blender 4.0 on
-            pb.color.palette = 'THEME01' if is_low else 'THEME03'
-        if curves is not None:
-            path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]["{CONFIDENCE_PROP}"]'
-            anim_compat.key_curve(curves, path, 0, bone, frames, conf[:, c], "CONSTANT")
-    return low
+    plan = keyplan.plan_keys(result, rest, frame_start, mode)
+    prepared = keying.Prepared(keying.Target(mode=mode, frame_start=frame_start), rest, plan, [])
+    _obj, info = keying.run(keying.key_steps(context, prepared, lambda _context: armature, report=report))
+    return info
 
 
 def joint_world_positions(armature) -> np.ndarray:
@@ -385,7 +224,7 @@ def joint_world_positions(armature) -> np.ndarray:
 def pose_now(armature, result: dict, row: int = 0) -> None:
     """Pose (without keys) the armature as row ``row`` of a result, e.g. a key-pose preview."""
     local_q = posemath.local_bone_quats(result_link_quats(result)[row:row + 1])[0]
-    root = _root_locations(np.asarray(result["joints_3d"], float)[row:row + 1])[0]
+    root = keyplan.root_locations(np.asarray(result["joints_3d"], float)[row:row + 1])[0]
     for k, bone in enumerate(LINK_NAMES):
         pb = armature.pose.bones[bone]
         pb.rotation_mode = 'QUATERNION'

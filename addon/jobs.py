@@ -161,6 +161,8 @@ class JobOperator:
         raise NotImplementedError
 
     def execute(self, context):
+        if is_modal(self) and context.window is not None:   # invoked, e.g. after a file browser
+            return self._start_modal(context)
         try:
             job = self.prepare(context)
         except Exception as exc:  # bad input found while gathering it: one clear report
@@ -172,6 +174,9 @@ class JobOperator:
     def invoke(self, context, event):
         if not is_modal(self) or context.window is None:
             return self.execute(context)
+        return self._start_modal(context)
+
+    def _start_modal(self, context):
         wm = context.window_manager
         if wm.keypose_job.running:
             self.report({'ERROR'}, f"another Keypose job is running ({wm.keypose_job.operator}); press Esc to stop it")

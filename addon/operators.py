@@ -184,112 +184,69 @@ class KEYPOSE_OT_find_keyframes(jobs.JobOperator, bpy.types.Operator):
 
 # ------------------------------------------------------------------------ reconstruct
 def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place: bool = True, report=print):
-    """Build (or rebuild) "Keypose Skeleton" for a result and key it; returns the armature.
+    """Build (or rebuild) "Keypose Skeleton" for a result and key it, blocking; returns the armature.
 
-    The function the batch/demo scripts call.  ``matrix`` (4, 4) is the fixed transform
-    camera frame -> world.  By default, when the scene names a main camera, the armature
-    is parented to it (so it follows a moving camera) with the OpenCV -> Blender camera
-    axes as its transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.
-    With ``place`` (and a main camera and the result's ``scale``), the motion is first moved
-    to the weak-perspective depth that camera implies; callers that place it themselves
-    (the batch, aligned to a truth) pass ``place=False``.
+    The function the batch/demo scripts call (:func:`.keying.key_now`; the panel's jobs run
+    the same parts in steps).  ``matrix`` (4, 4) is the fixed transform camera frame ->
+    world.  By default, when the scene names a main camera, the armature is parented to it
+    (so it follows a moving camera) with the OpenCV -> Blender camera axes as its
+    transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.  With ``place`` (and a main
+    camera and the result's ``scale``), the motion is stood at the depth that camera
+    implies for the scene's subject height.  A failure leaves no half-built skeleton.
     """
-    from . import safety
-    with safety.undo_on_error(context):       # a failure leaves no half-built skeleton behind
-        return _key_result(context, result, mode=mode, matrix=matrix, place=place, report=report)
+    from . import keying
+    return keying.key_now(context, result, mode=mode, matrix=matrix, place=place, report=report)
 
 
-def _key_result(context, result: dict, *, mode, matrix, place, report):
-    from ..runner import posemath
-    s = getattr(context.scene, "keypose", None)
-    parent = None
-    if matrix is None and s is not None and s.main_camera is not None:
-        parent, matrix = s.main_camera, _cv_axes()
-    clip = s.clip if s is not None else None
-    start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
-    if place and parent is not None and "scale" in result:
-        # The result's depth is only relative: at the subject's metric height, stand it where
-        # the main camera sees the person, so a reference camera sees the armature too (Verify).
-        from ..engine.placement import to_subject_height
-        height = s.subject_height if s is not None else 1.75
-        result = to_subject_height(result, height)
-        result = dict(result, joints_3d=_placed_in_camera(context, parent, result, start))
-    lengths, worst = posemath.result_lengths(np.asarray(result["joints_3d"], float))
-    if worst > 1e-6:
-        report({'INFO'}, f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
-                         "bones are stretched per frame to follow them")
-    obj = armature.build_armature(context, lengths, matrix=matrix, parent=parent)
-    armature.key_armature(context, obj, result, frame_start=start, mode=mode, report=report)
-    return obj
+def keying_job(label: str, target, compute_result, report, done=None):
+    """A :class:`jobs.Job` that computes a result off the main thread and keys it in steps.
 
-
-def _placed_in_camera(context, camera, result: dict, start: int) -> np.ndarray:
-    """``joints_3d`` moved to the weak-perspective depth the main camera implies, per frame.
-
-    The intrinsics are the camera's lens and sensor over the clip's own pixel size (the
-    result's pixels), never the scene's render size.
+    ``compute_result(progress) -> result dict`` (no bpy); the result is placed and planned
+    on the worker thread too (:func:`.keying.prepare`), then written a few curves per timer
+    tick (:func:`.keying.key_steps`).  ``done(context)`` runs after the last step.
     """
-    from ..runner import posemath
-    from . import anim_compat
-    from ..engine.placement import place_in_camera
-    n = len(result["joints_3d"])
-    cam = camera.data
-    frames = start + np.arange(n)
-    lens = np.full(n, cam.lens)
-    anim = cam.animation_data
-    curve = None
-    if anim is not None and anim.action is not None:
-        curve = anim_compat.fcurves_for(anim.action, cam).find("lens", 0)
-    if curve is not None:
-        lens = np.array([curve.evaluate(float(f)) for f in frames])
-    width, height = _image_size(context, camera)
-    K = posemath.camera_intrinsics(lens, cam.sensor_width, cam.sensor_height, cam.sensor_fit,
-                                   cam.shift_x, cam.shift_y, width, height)
-    return place_in_camera(result, K)
+    from . import keying
+
+    def compute(progress):
+        return keying.prepare(target, compute_result(progress))
+
+    def apply(context, prepared):
+        yield from keying.key_steps(context, prepared, report=report)
+        if done is not None:
+            done(context)
+    return jobs.Job(label, compute, apply)
 
 
-def _image_size(context, camera) -> tuple:
-    """Pixel size of the main camera's images: the clip's, else the one the camera was built for."""
-    s = getattr(context.scene, "keypose", None)
-    if s is not None and s.clip is not None:
-        return tracks.clip_size(s.clip)
-    if "keypose_width" in camera:
-        return int(camera["keypose_width"]), int(camera["keypose_height"])
-    raise EngineError(f"camera {camera.name}: unknown image size; pick the clip first (Keypose > Clip)")
-
-
-def _cv_axes() -> np.ndarray:
-    from ..runner import posemath
-    m = np.eye(4)
-    m[:3, :3] = posemath.CV_TO_BLENDER_CAMERA
-    return m
-
-
-class KEYPOSE_OT_load_result(bpy.types.Operator, ImportHelper):
-    """Build and key the 'Keypose Skeleton' armature from a result.npz"""
+class KEYPOSE_OT_load_result(jobs.JobOperator, bpy.types.Operator, ImportHelper):
+    """Build and key the 'Keypose Skeleton' armature from a result.npz; Esc cancels"""
     bl_idname = "keypose.load_result"
     bl_label = "Load Result"
     bl_options = {'REGISTER', 'UNDO'}
     filter_glob: StringProperty(default="*.npz", options={'HIDDEN'})
+    invoke = ImportHelper.invoke      # the file browser first; its execute then runs as a job
 
     @classmethod
     def poll(cls, context):
         return getattr(context.scene, "keypose", None) is not None
 
-    def execute(self, context):
-        from ..engine import results
+    def prepare(self, context):
+        from . import keying
         s = settings_of(context)
-        try:
-            result = results.load(self.filepath)
-            if s.clip is not None:
+        path = self.filepath
+        fits = (*tracks.clip_size(s.clip), s.clip.frame_duration) if s.clip is not None else None
+        target = keying.gather(context, mode=s.key_mode)
+
+        def load(progress):
+            from ..engine import results
+            result = results.load(path)
+            if fits is not None:
                 from ..engine.placement import check_fits_clip
-                check_fits_clip(result, *tracks.clip_size(s.clip), s.clip.frame_duration, source=self.filepath)
-            key_result(context, result, mode=s.key_mode, report=self.report)
-        except Exception as exc:  # the boundary: one line, the scene as it was
-            self.report({'ERROR'}, jobs.describe(exc))
-            return {'CANCELLED'}
-        s.result_path = self.filepath
-        return {'FINISHED'}
+                check_fits_clip(result, *fits, source=path)
+            return result
+
+        def done(context):
+            settings_of(context).result_path = path
+        return keying_job("Load result", target, load, self.report, done)
 
 
 class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
@@ -312,13 +269,13 @@ class KEYPOSE_OT_reconstruct(jobs.JobOperator, bpy.types.Operator):
             raise EngineError(f"keyframes without annotation: {missing[:10]}{' ...' if len(missing) > 10 else ''}")
         out, solver, mode, height = str(abspath(s.result_path)), s.solver, s.key_mode, s.subject_height
 
+        from . import keying
+        target = keying.gather(context, mode=mode)
+
         def compute(progress):   # the batch's own phase functions (runner.phases), on the worker thread
             from ..runner.phases import reconstruct_video
             return reconstruct_video(inputs, ann, out, solver=solver, person_height=height, progress=progress)
-
-        def apply(context, result):
-            key_result(context, result, mode=mode, report=self.report)
-        return jobs.Job("Reconstruct", compute, apply)
+        return keying_job("Reconstruct", target, compute, self.report)
 
 
 # ----------------------------------------------------------------------------- verify
