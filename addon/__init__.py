@@ -3,7 +3,7 @@
 Importing this package imports nothing heavy (``python -m addon.build_extension`` and the
 engine tests must not need Blender); :func:`register` loads the modules.  Functions the
 batch/demo scripts call: ``operators.key_result`` (build + key the armature from a
-result), ``armature.build_armature`` / ``armature.key_armature``,
+result; ``keying`` has the same in steps for jobs), ``armature.build_armature`` / ``keying.key_armature``,
 ``verify.camera_from_krt`` / ``verify.render_verification``, ``exports.export_bvh`` /
 ``exports.export_fbx``, ``tracks.read_annotations`` / ``tracks.write_annotations``.
 """

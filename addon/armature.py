@@ -175,41 +175,6 @@ def build_body(context, armature, lengths: np.ndarray, name: str = BODY_NAME):
     return body
 
 
-def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode: str = "DENSE",
-                 report=print) -> dict:
-    """Key ``armature`` so its pose at every frame is the result's (blocking).
-
-    Parameters
-    ----------
-    context : bpy.types.Context
-    armature : bpy.types.Object
-        Built by :func:`build_armature` with the result's lengths.
-    result : dict
-        Arrays of ``result.npz`` (:mod:`engine.results`).
-    frame_start : int
-        Scene frame of result row 0.
-    mode : {'DENSE', 'SPARSE'}
-        ``DENSE``: one action with a key on every frame (the engine's slerped rotations).
-        ``SPARSE``: an NLA track of keys on the control points (editable key poses, plus
-        the fewest rotation keys between them that make Blender's interpolation slerp
-        within 0.1 degrees, :mod:`engine.slerp_keys`) under a ``COMBINE`` track holding the
-        per-frame refinement, so the two together give the same pose as the dense keys.
-        Confidence curves go in the key-pose action.  The other mode's actions are removed.
-        The curves are :func:`runner.keyplan.plan_keys`'s, written by :mod:`.keying`.
-
-    Returns
-    -------
-    dict
-        ``frames`` (first, last), ``keys`` written, ``low_confidence`` joint names.
-    """
-    from . import keying
-    rest = np.array([armature.data.bones[name].length for name in LINK_NAMES])
-    plan = keyplan.plan_keys(result, rest, frame_start, mode)
-    prepared = keying.Prepared(keying.Target(mode=mode, frame_start=frame_start), rest, plan, [])
-    _obj, info = keying.run(keying.key_steps(context, prepared, lambda _context: armature, report=report))
-    return info
-
-
 def joint_world_positions(armature) -> np.ndarray:
     """(J, 3) world positions of the joints as the armature is posed now (bone heads/tails)."""
     mw = np.array(armature.matrix_world)

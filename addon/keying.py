@@ -26,7 +26,7 @@ import numpy as np
 from ..engine import EngineError
 from ..engine.skeleton import LINK_NAMES
 from ..runner import keyplan, posemath
-from . import anim_compat, safety, tracks
+from . import anim_compat, armature as _armature, safety, tracks
 
 KEYS_PER_STEP = 20_000
 """Keys written per step (whole curves): ~15 ms here; BENCHMARKS.md has the longest tick."""
@@ -157,14 +157,13 @@ def prepare(target: Target, result: dict) -> Prepared:
 def build_for(prepared: Prepared) -> Callable:
     """``build(context) -> armature``: (re)build "Keypose Skeleton" for a prepared result."""
     def build(context):
-        from . import armature
         t = prepared.target
         parent = None
         if t.parent is not None:
             parent = bpy.data.objects.get(t.parent)
             if parent is None:
                 raise EngineError(f"the main camera {t.parent!r} was removed while keying")
-        return armature.build_armature(context, prepared.lengths, matrix=t.matrix, parent=parent)
+        return _armature.build_armature(context, prepared.lengths, matrix=t.matrix, parent=parent)
     return build
 
 
@@ -212,6 +211,40 @@ def key_now(context, result: dict, *, mode: str = "DENSE", matrix=None, place: b
     target = gather(context, mode=mode, matrix=matrix, place=place, rows=len(result["joints_3d"]))
     obj, _info = run(key_steps(context, prepare(target, result), report=report))
     return obj
+
+
+def key_armature(context, armature, result: dict, *, frame_start: int = 1, mode: str = "DENSE",
+                 report=print) -> dict:
+    """Key ``armature`` so its pose at every frame is the result's (blocking).
+
+    Parameters
+    ----------
+    context : bpy.types.Context
+    armature : bpy.types.Object
+        Built by :func:`.armature.build_armature` with the result's lengths.
+    result : dict
+        Arrays of ``result.npz`` (:mod:`engine.results`).
+    frame_start : int
+        Scene frame of result row 0.
+    mode : {'DENSE', 'SPARSE'}
+        ``DENSE``: one action with a key on every frame (the engine's slerped rotations).
+        ``SPARSE``: an NLA track of keys on the control points (editable key poses, plus
+        the fewest rotation keys between them that make Blender's interpolation slerp
+        within 0.1 degrees, :mod:`engine.slerp_keys`) under a ``COMBINE`` track holding the
+        per-frame refinement, so the two together give the same pose as the dense keys.
+        Confidence curves go in the key-pose action.  The other mode's actions are removed.
+        The curves are :func:`runner.keyplan.plan_keys`'s.
+
+    Returns
+    -------
+    dict
+        ``frames`` (first, last), ``keys`` written, ``low_confidence`` joint names.
+    """
+    rest = np.array([armature.data.bones[name].length for name in LINK_NAMES])
+    plan = keyplan.plan_keys(result, rest, frame_start, mode)
+    prepared = Prepared(Target(mode=mode, frame_start=frame_start), rest, plan, [])
+    _obj, info = run(key_steps(context, prepared, lambda _context: armature, report=report))
+    return info
 
 
 def attach(context, obj, plan: keyplan.KeyPlan, staged: dict, *, report=print) -> dict:

@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import bpy
     import keypose
-    from keypose.addon import armature
+    from keypose.addon import armature, keying
     from keypose.runner import posemath
     bpy.ops.wm.read_factory_settings(use_empty=True)
     keypose.register()
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            info = armature.key_armature(bpy.context, obj, result, mode=mode, report=quiet)
+            info = keying.key_armature(bpy.context, obj, result, mode=mode, report=quiet)
             times.append(time.perf_counter() - t0)
         print(f"key {mode.lower():6s} {args.frames} frames x {len(lengths)} bones: best {min(times):.3f} s, "
               f"median {np.median(times):.3f} s, {info['keys']} keys")
