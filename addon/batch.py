@@ -111,7 +111,8 @@ def blender_steps(result_path, settings, source, truth, ref_camera, outcome) -> 
     Everything is the add-on's own code (:func:`addon.operators.key_result`,
     :mod:`addon.verify`, :mod:`addon.exports`), set up as the panel would be: the video and
     the reference video as movie clips, the main and reference cameras from their
-    parameters (the armature follows the main camera).  Seconds go into
+    parameters (the armature follows the main camera and stands at the depth it implies
+    for ``settings.person_height``, the panel's subject height).  Seconds go into
     ``outcome.timings`` ("keying", "verify", "bvh", "blend").
     """
     if not settings.render:
@@ -160,23 +161,19 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
             s.ref_clip = bpy.data.movieclips.load(str(ref_file))
     start = tracks.engine_to_scene_frame(s.clip, 0) if s.clip is not None else scene.frame_start
     _set_cameras(context, ref_camera, source, start)
-    # Stand the armature where the main camera sees the person, so that the reference
-    # camera looks at it: with a truth, aligned as the reference-view error is (global
-    # scale, true pelvis); else at the weak-perspective depth f / scale of the main camera.
-    # scene.blend keeps this placement; result.npz keeps the engine's own numbers.
-    from ..runner.summary import place_at_truth, place_in_camera
-    keyed = result
-    if s.main_camera is not None and truth is not None:
-        keyed = dict(result, joints_3d=place_at_truth(result, truth))
-    elif s.main_camera is not None and ref_camera.get("main") is not None and "scale" in result:
-        keyed = dict(result, joints_3d=place_in_camera(result, ref_camera["main"][0]))
-    operators.key_result(context, keyed, mode="DENSE", place=False, report=_report)
+    # The panel's placement (operators.key_result, with the scene's subject height set from
+    # --person-height): at that metric height the armature stands at the depth the main
+    # camera implies, and scene.blend keeps the height for the person who opens it.
+    # result.npz keeps the engine's own numbers.
+    s.subject_height = settings.person_height
+    place = ref_camera is not None and ("blend" in ref_camera or ref_camera.get("main") is not None)
+    operators.key_result(context, result, mode="DENSE", place=place, report=_report)
     t["keying"] = time.monotonic() - t0
 
     if s.ref_camera is not None:
         t0 = time.monotonic()
         every = settings.verify_every or max(1, math.ceil(n / VERIFY_TILES))
-        gen = verify.render_verification(context, every=every, out_dir=settings.out, result=keyed)
+        gen = verify.render_verification(context, every=every, out_dir=settings.out, result=result)
         written = []
         try:
             while True:
@@ -217,11 +214,15 @@ def _set_cameras(context, ref_camera, source, start: int) -> None:
         s.ref_camera = verify.camera_from_krt(context, "Keypose Reference Camera", K, R, T, w, h, frame_start=start)
         if ref_camera["main"] is not None:
             Km, Rm, Tm = ref_camera["main"]
-        else:  # the world is the main camera's frame
+        else:  # the world is the main camera's frame (its lens unknown: nothing is placed by it)
             Km, Rm, Tm = K[:1], np.eye(3)[None], np.zeros((1, 3))
-        # The main camera only carries the armature (its pose); its lens is not rendered
-        # through, so a zooming main camera keeps its first focal length.
-        s.main_camera = verify.camera_from_krt(context, "Keypose Main Camera", Km[0], Rm, Tm, *source.size,
+        # The main camera carries the armature and, with its lens keyed per frame (a zoom),
+        # places it; a principal point that moves cannot be a Blender camera's: the first
+        # frame's intrinsics then stand for every frame.
+        if np.ptp(Km[:, :2, 2], axis=0).max() > 1e-6 * source.size[0]:
+            _note("the main camera's principal point moves: its first frame's intrinsics place the armature")
+            Km = Km[:1]
+        s.main_camera = verify.camera_from_krt(context, "Keypose Main Camera", Km, Rm, Tm, *source.size,
                                                frame_start=start)
 
 
