@@ -1,6 +1,6 @@
 """The ``keypose.*`` operators: thin, each one gathers its inputs and calls a function.
 
-Long ones (find keyframes, reconstruct, render verification) are :class:`jobs.JobOperator`
+Long ones (learn subject, find keyframes, load result, reconstruct, render verification) are :class:`jobs.JobOperator`
 s: modal with progress and Esc in the UI, blocking from Python and in ``blender -b``.
 Every poll is a cheap check that says why a button is disabled (``poll_message_set``).
 

@@ -4,7 +4,9 @@ Run by hand: ``.venv/bin/python -m bench.keying [--frames 1800] [--repeat 3]``. 
 time to build the armature and to key it densely (4 quaternion curves per bone plus the
 root location and the confidence curves), and the sparse variant, on a constructed motion
 that carries ``link_quats`` as reconstruct() results do; then the extra time a result
-without them costs (the engine's link_quaternions, sequential over frames).
+without them costs (the engine's link_quaternions, sequential over frames); then the panel's
+Load Result job as its modal operator runs it (:func:`ticks`): the longest time the main
+thread is held in one timer tick.
 """
 import argparse
 import sys
@@ -67,8 +69,49 @@ def main(argv=None) -> int:
         print(f"key {mode.lower():6s} {args.frames} frames x {len(lengths)} bones: best {min(times):.3f} s, "
               f"median {np.median(times):.3f} s, {info['keys']} keys")
     print(f"without link_quats: + {fallback:.3f} s to derive them (engine.interpolate.link_quaternions)")
+    for mode in ("DENSE", "SPARSE"):
+        for with_camera in (False, True):
+            ticks(result, mode, with_camera)
     keypose.unregister()
     return 0
+
+
+def ticks(result: dict, mode: str, with_camera: bool, timer: float = 0.1) -> dict:
+    """The panel's Load Result job as its modal operator runs it: the main thread's work in
+    ``prepare`` (reading the scene), then one ``Runner.poll`` per timer event; the longest
+    time the main thread is held (the UI frozen) and the wall time to the last key."""
+    import bpy
+    from keypose.addon import jobs, keying, operators, verify
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    s = bpy.context.scene.keypose
+    n = len(result["joints_3d"])
+    if with_camera:      # a zooming main camera: its lens is read per frame, the motion placed
+        K = np.tile(np.array([[900.0, 0, 159.5], [0, 900.0, 89.5], [0, 0, 1]]), (n, 1, 1))
+        K[:, :2, :2] *= np.linspace(1, 1.5, n)[:, None, None]
+        s.main_camera = verify.camera_from_krt(bpy.context, "Main", K, np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), 320, 180)
+        result = dict(result, scale=np.full(n, 100.0), principal_point=np.array([159.5, 89.5]))
+    bpy.context.scene.frame_end = n
+    t0 = time.perf_counter()
+    target = keying.gather(bpy.context, mode=mode)
+    job = operators.keying_job("Load result", target, lambda progress: result, lambda *a: None)
+    held = [time.perf_counter() - t0]
+    runner = jobs.Runner(job)
+    runner.start()
+    polls = 0
+    while True:
+        time.sleep(timer)                      # the modal timer's interval
+        t1 = time.perf_counter()
+        state = runner.poll(bpy.context)
+        held.append(time.perf_counter() - t1)
+        polls += 1
+        if state is not None:
+            break
+    wall = time.perf_counter() - t0
+    steps = sum(1 for h in held[1:] if h > 1e-3)
+    print(f"job {mode.lower():6s} {n} frames{' + zooming main camera' if with_camera else ''}: {state}, "
+          f"longest main-thread hold {1000 * max(held):.0f} ms (prepare {1000 * held[0]:.0f} ms), "
+          f"{steps} keying ticks of {polls} timer events, {wall:.2f} s to the last key", flush=True)
+    return {"longest_s": max(held), "ticks": steps, "wall_s": wall}
 
 
 if __name__ == "__main__":

@@ -36,7 +36,8 @@ from addon import build_extension  # noqa: E402  (bpy-free)
 CACHE = Path.home() / ".cache" / "keypose"
 WHEELS = CACHE / "bpy-wheels"
 OUT = ROOT / "out" / "versions"
-WORKFLOW_TESTS = ("tests/addon/test_workflow.py", "tests/addon/test_scene_untouched.py", "tests/addon/test_verify.py")
+WORKFLOW_TESTS = ("tests/addon/test_workflow.py", "tests/addon/test_scene_untouched.py", "tests/addon/test_verify.py",
+                  "tests/addon/test_chunked_keying.py")
 ROUNDTRIP_TESTS = ("tests/addon/test_roundtrip.py",)
 NICE = ["nice", "-n", "10"]
 QUIET_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
