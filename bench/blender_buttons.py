@@ -6,7 +6,9 @@ clip, then walks the panel as a person would, with the simulated annotator placi
 marks: each operator's wall time (blocking, as from Python) is printed.  Then the result
 is loaded on the standalone skeleton, exported as BVH and FBX (Y up, -Z forward), re-
 imported with Blender's own importers, and every joint of every frame is compared with
-result.npz through the fixed transform: max / mean / 99th percentile in mm.
+result.npz through the fixed transform: max / mean / 99th percentile in mm.  With
+``--modal`` the job buttons run as their modal operators do (a timer poll every 0.1 s) and
+each row also gives the longest time the main thread, the UI, was held.
 """
 import argparse
 import sys
@@ -31,12 +33,51 @@ def scene(frames: int) -> Path:
                               "--size", "320x180", "--camera", "broadcast")
 
 
+MODAL = {"learn_subject": "KEYPOSE_OT_learn_subject", "find_keyframes": "KEYPOSE_OT_find_keyframes",
+         "propose_joints": "KEYPOSE_OT_propose_joints", "reconstruct": "KEYPOSE_OT_reconstruct",
+         "load_result": "KEYPOSE_OT_load_result", "render_verification": "KEYPOSE_OT_render_verification"}
+"""The job buttons (``jobs.JobOperator``): with ``--modal`` run as their modal operator does."""
+_modal = [False]
+
+
 def timed(label, rows, fn, *args, **kwargs):
+    """Run a button; rows get (label, wall s, longest main-thread hold s or None)."""
+    name = getattr(fn, "idname_py", lambda: "")().split(".")[-1]
     t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    rows.append((label, time.perf_counter() - t0))
-    print(f"{label:28s} {rows[-1][1]:7.2f} s", flush=True)
-    return out
+    if _modal[0] and name in MODAL:
+        hold = run_modal(MODAL[name], **kwargs)
+    else:
+        fn(*args, **kwargs)
+        hold = None
+    rows.append((label, time.perf_counter() - t0, hold))
+    held = "" if hold is None else f"   longest UI hold {1000 * hold:6.1f} ms"
+    print(f"{label:28s} {rows[-1][1]:7.2f} s{held}", flush=True)
+
+
+def run_modal(class_name: str, timer: float = 0.1, **props) -> float:
+    """A job button as its modal operator runs it: ``prepare`` on the main thread, then one
+    ``Runner.poll`` per timer event until it ends; the longest time the main thread (the UI)
+    was held by one of them, in seconds."""
+    import types
+    import bpy
+    from keypose.addon import annotate_ops, jobs, operators
+    cls = getattr(operators, class_name, None) or getattr(annotate_ops, class_name)
+    props = {"overwrite": False, **props}
+    op = types.SimpleNamespace(report=lambda level, message: None, **props)
+    t0 = time.perf_counter()
+    runner = jobs.Runner(cls.prepare(op, bpy.context))
+    held = [time.perf_counter() - t0]
+    runner.start()
+    while True:
+        time.sleep(timer)
+        t1 = time.perf_counter()
+        state = runner.poll(bpy.context)
+        held.append(time.perf_counter() - t1)
+        if state is not None:
+            break
+    if state != 'FINISHED':
+        raise RuntimeError(f"{class_name}: {runner.message}")
+    return max(held)
 
 
 def walk_panel(scene_dir: Path, work: Path) -> list:
@@ -139,15 +180,18 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--result", type=Path, help="only the round trip, of this result.npz")
     parser.add_argument("--keep", type=Path, help="work in this folder and keep it")
+    parser.add_argument("--modal", action="store_true", help="run the job buttons as their modal operators "
+                        "do (timer polls) and report the longest main-thread hold of each")
     args = parser.parse_args(argv)
+    _modal[0] = args.modal
     with tempfile.TemporaryDirectory() as tmp:
         work = args.keep or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         rows = [] if args.result else walk_panel(scene(args.frames), work)
         errors = roundtrip(args.result or work / "result.npz", work)
-    print("\n| button | s |\n|---|---|")
-    for label, sec in rows:
-        print(f"| {label} | {sec:.2f} |")
+    print("\n| button | s | longest UI hold, ms |\n|---|---|---|")
+    for label, sec, hold in rows:
+        print(f"| {label} | {sec:.2f} | {'' if hold is None else f'{1000 * hold:.0f}'} |")
     print("\n| format | max mm | mean mm | p99 mm |\n|---|---|---|---|")
     for fmt, (mx, mean, p99) in errors.items():
         print(f"| {fmt} | {mx:.4f} | {mean:.4f} | {p99:.4f} |")
