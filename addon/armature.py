@@ -72,6 +72,7 @@ def build_armature(context, lengths: np.ndarray, *, name: str = ARMATURE_NAME, m
         obj.data = arm
     if old_data is not None and old_data.users == 0:
         bpy.data.armatures.remove(old_data)
+        arm.name = name            # not "name.001": the old data had the name until now
     _link_object(context, obj)
     obj.parent = parent
     obj.matrix_parent_inverse = Matrix.Identity(4)
@@ -158,6 +159,7 @@ def build_body(context, armature, lengths: np.ndarray, name: str = BODY_NAME):
         body.data = mesh
         if old is not None and old.users == 0:
             bpy.data.meshes.remove(old)
+            mesh.name = name
         body.vertex_groups.clear()
         body.modifiers.clear()
     _link_object(context, body)

@@ -192,6 +192,8 @@ def key_steps(context, prepared: Prepared, build: Optional[Callable] = None, *, 
             if since >= keys_per_step:
                 since = 0
                 yield done, total, f"Keying {len(plan.frames)} frames"
+        if since:       # the armature in a tick of its own
+            yield done, total, f"Keying {len(plan.frames)} frames"
         obj = build(context)
         info = attach(context, obj, plan, staged, report=report)
     return obj, info

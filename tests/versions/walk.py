@@ -93,18 +93,38 @@ def walk(zip_path: str, scene_dir: Path, work: Path) -> int:
     s.result_path = str(work / "result.npz")
     press("Reconstruct", ops.reconstruct)
     press("Load Result", ops.load_result, filepath=str(work / "result.npz"))
+    if snapshot(bpy)["armatures"] != ["Keypose Skeleton"] or snapshot(bpy)["meshes"] != ["Keypose Body"]:
+        print(f"FAIL: a second Load Result renamed the data: {snapshot(bpy)}")
+        return 1
+    load = kp.addon.operators.KEYPOSE_OT_load_result
     before = snapshot(bpy)
-    state = cancelled_job(bpy, kp, kp.addon.operators.KEYPOSE_OT_load_result, 2, filepath=str(work / "result.npz"))
-    after = snapshot(bpy)
-    if state != 'CANCELLED' or after != before:
-        print(f"FAIL: the cancelled Load Result changed the file: {before} -> {after}")
+    if cancelled_job(bpy, kp, load, 0, filepath=str(work / "result.npz")) != 'CANCELLED' or snapshot(bpy) != before:
+        print("FAIL: Esc while the result loads changed the file")
         return 1
-    s.key_mode = 'SPARSE'
-    state = cancelled_job(bpy, kp, kp.addon.operators.KEYPOSE_OT_load_result, 1, filepath=str(work / "result.npz"))
-    if state != 'CANCELLED' or snapshot(bpy) != before:
-        print("FAIL: the cancelled Load Result (key poses) changed the file")
-        return 1
-    print("cancelled mid-way (dense after 2 ticks, key poses after 1): the file as it was")
+    # A clip of 120 frames keys in one tick: a 1800-frame result (the motion repeated) has
+    # ticks to cancel between.  Without a clip nothing refuses its length.
+    from_file = kp.engine.results
+    importlib.import_module(f"{name}.engine.results")
+    long = dict(from_file.load(work / "result.npz"))
+    reps = -(-1800 // len(long["joints_3d"]))
+    for key in ("joints_3d", "joints_2d", "confidence", "link_quats", "scale", "status", "root"):
+        if key in long:
+            long[key] = np.concatenate([long[key]] * reps)[:1800]
+    long["annotated_frames"] = np.arange(0, 1800, 30)
+    for key in [k for k in long if k not in ("joints_3d", "joints_2d", "confidence", "link_quats", "scale",
+                                             "status", "root", "annotated_frames", "joint_names", "fps",
+                                             "principal_point", "limb_lengths", "first_frame")]:
+        del long[key]
+    from_file.save(work / "long.npz", **long)
+    s.clip = None
+    for mode, ticks in (("DENSE", 2), ("SPARSE", 1)):
+        s.key_mode = mode
+        state = cancelled_job(bpy, kp, load, ticks, filepath=str(work / "long.npz"))
+        if state != 'CANCELLED' or snapshot(bpy) != before:
+            print(f"FAIL: Load Result ({mode.lower()}) cancelled after {ticks} ticks changed the file")
+            return 1
+    press("Load Result (1800 fr)", ops.load_result, filepath=str(work / "long.npz"))
+    print("Esc while loading, and mid-way (dense after 2 ticks, key poses after 1): the file as it was")
     print("KEYPOSE_WALK_OK")
     return 0
 
