@@ -8,7 +8,8 @@ the scene's ``main/`` frames, places the set-up marks and each keyframe's joints
 flags (the simulated annotator answers from the scene's ``truth.npz``), Learn Subject, Find
 Keyframes, Reconstruct, Load Result; then Load Result again, as the modal operator runs it,
 cancelled with Esc after two timer ticks: the file must be as it was.  Prints each button's
-time; exit 0 only if every step worked.  Standard library and the installed extension only.
+time; exit 0 only if every step worked.  Standard library and the installed extension only;
+Blender's user folders go under WORK_DIR/home (a child process), as in test_extension.py.
 """
 import sys
 import time
@@ -129,8 +130,21 @@ def walk(zip_path: str, scene_dir: Path, work: Path) -> int:
     return 0
 
 
+def isolated(args) -> int:
+    """Run the walk in a child Blender whose user folders (where an extension's wheels are
+    installed, on every bpy process's path) are under WORK_DIR, never the real ones."""
+    import os
+    import subprocess
+    home = Path(args[2]).resolve() / "home"
+    home.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, HOME=str(home), BLENDER_USER_RESOURCES=str(home / "resources"), KEYPOSE_WALK_CHILD="1")
+    return subprocess.run([sys.executable, __file__, "--", *args], env=env).returncode
+
+
 if __name__ == "__main__":
     args = sys.argv[sys.argv.index("--") + 1:]
+    if "KEYPOSE_WALK_CHILD" not in __import__("os").environ:
+        sys.exit(isolated(args))
     try:
         code = walk(args[0], Path(args[1]), Path(args[2]))
     except Exception:
