@@ -17,6 +17,7 @@ that fails, leaves the file as it was (:func:`.safety.undo_on_error` removes wha
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -29,7 +30,9 @@ from ..runner import keyplan, posemath
 from . import anim_compat, armature as _armature, safety, tracks
 
 KEYS_PER_STEP = 20_000
-"""Keys written per step (whole curves): ~15 ms here; BENCHMARKS.md has the longest tick."""
+"""Keys written per step at most (whole curves): ~15 ms here; BENCHMARKS.md has the longest tick."""
+SECONDS_PER_STEP = 0.04
+"""A step also ends once it has taken this long (a loaded machine writes fewer keys per step)."""
 STAGING = " (keying)"
 """Suffix of the actions' names while they are written, before they replace the old ones."""
 
@@ -168,11 +171,13 @@ def build_for(prepared: Prepared) -> Callable:
 
 
 def key_steps(context, prepared: Prepared, build: Optional[Callable] = None, *, report=print,
-              keys_per_step: int = KEYS_PER_STEP):
+              keys_per_step: int = KEYS_PER_STEP, seconds_per_step: float = SECONDS_PER_STEP):
     """Write a prepared result in steps; a generator of ``(done, total, label)``.
 
-    Each step writes whole curves until ``keys_per_step`` keys are written (a curve is
-    written at once: ``foreach_set`` takes whole arrays).  The last step builds the
+    Each step writes whole curves until ``keys_per_step`` keys are written or it has taken
+    ``seconds_per_step`` (a curve is written at once: ``foreach_set`` takes whole arrays, and
+    appending a chunk of frames to every curve would rewrite each one per step).  Where the
+    steps end changes no key.  The last step builds the
     armature (``build(context)``, default :func:`build_for`) and gives it the actions;
     ``StopIteration.value`` is ``(armature, info)``, ``info`` as :func:`attach` returns.
     Closed early (Esc) or failing, it removes what it made and changes nothing else.
@@ -184,14 +189,14 @@ def key_steps(context, prepared: Prepared, build: Optional[Callable] = None, *, 
             report({'INFO'}, note)
         staged = {name: bpy.data.actions.new(name + STAGING) for name in plan.actions}
         curves = {name: anim_compat.fcurves_for(act, None) for name, act in staged.items()}
-        done, total, since = 0, max(plan.total_keys, 1), 0
+        done, total, since, t0 = 0, max(plan.total_keys, 1), 0, time.perf_counter()
         for c in plan.curves:
             anim_compat.key_curve(curves[c.action], c.path, c.index, c.group, c.frames, c.values, c.interpolation)
             done += len(c.frames)
             since += len(c.frames)
-            if since >= keys_per_step:
-                since = 0
+            if since >= keys_per_step or time.perf_counter() - t0 >= seconds_per_step:
                 yield done, total, f"Keying {len(plan.frames)} frames"
+                since, t0 = 0, time.perf_counter()
         if since:       # the armature in a tick of its own
             yield done, total, f"Keying {len(plan.frames)} frames"
         obj = build(context)

@@ -97,21 +97,24 @@ def ticks(result: dict, mode: str, with_camera: bool, timer: float = 0.1) -> dic
     held = [time.perf_counter() - t0]
     runner = jobs.Runner(job)
     runner.start()
-    polls = 0
+    polls, keying_ticks, waiting = 0, [], [0.0]
     while True:
         time.sleep(timer)                      # the modal timer's interval
+        computing = runner._thread.is_alive()
         t1 = time.perf_counter()
         state = runner.poll(bpy.context)
         held.append(time.perf_counter() - t1)
+        (waiting if computing else keying_ticks).append(held[-1])
         polls += 1
         if state is not None:
             break
     wall = time.perf_counter() - t0
-    steps = sum(1 for h in held[1:] if h > 1e-3)
     print(f"job {mode.lower():6s} {n} frames{' + zooming main camera' if with_camera else ''}: {state}, "
-          f"longest main-thread hold {1000 * max(held):.0f} ms (prepare {1000 * held[0]:.0f} ms), "
-          f"{steps} keying ticks of {polls} timer events, {wall:.2f} s to the last key", flush=True)
-    return {"longest_s": max(held), "ticks": steps, "wall_s": wall}
+          f"longest main-thread hold {1000 * max(held):.0f} ms (prepare {1000 * held[0]:.0f} ms, "
+          f"longest keying tick {1000 * max(keying_ticks):.0f} ms, longest poll while the plan is computed "
+          f"{1000 * max(waiting):.0f} ms), {len(keying_ticks)} keying ticks of {polls} timer events, "
+          f"{wall:.2f} s to the last key", flush=True)
+    return {"longest_s": max(held), "ticks": len(keying_ticks), "wall_s": wall}
 
 
 if __name__ == "__main__":
