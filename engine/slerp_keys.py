@@ -63,6 +63,28 @@ def _segment(t0: float, t1: float, q0: np.ndarray, q1: np.ndarray, tol_deg: floa
         m += 1
 
 
+def _close_enough(times: np.ndarray, quats: np.ndarray, tol_deg: float) -> np.ndarray:
+    """(K - 1,) True where a segment's nlerp is within ``tol_deg`` of slerp on each of its
+    inner whole frames, in closed form for every segment at once.
+
+    Between unit quaternions ``phi`` apart, at the fraction ``u`` of a segment, slerp is
+    ``u phi`` from the first key and nlerp ``atan2(u sin phi, 1 - u + u cos phi)``; the
+    rotations differ by twice the gap.
+    """
+    q = _unit(quats)
+    phi = np.arccos(np.clip(np.abs(np.sum(q[:-1] * q[1:], axis=1)), 0.0, 1.0))
+    frames = np.arange(np.floor(times[0]) + 1, np.ceil(times[-1]))
+    seg = np.searchsorted(times, frames, side="right") - 1
+    inner = (seg >= 0) & (seg < len(phi)) & (frames > times[np.clip(seg, 0, len(times) - 1)])
+    frames, seg = frames[inner], seg[inner]
+    u = (frames - times[seg]) / (times[seg + 1] - times[seg])
+    p = phi[seg]
+    gap = np.abs(np.arctan2(u * np.sin(p), 1.0 - u + u * np.cos(p)) - u * p)
+    worst = np.zeros(len(phi))
+    np.maximum.at(worst, seg, np.degrees(2.0 * gap))
+    return worst <= tol_deg
+
+
 def _continuous(q):
     q = q.copy()
     for i in range(1, len(q)):
@@ -100,9 +122,16 @@ def slerp_keys(times: np.ndarray, quats: np.ndarray, tol_deg: float = 0.1) -> tu
     """
     times = np.asarray(times, float)
     quats = np.asarray(quats, float)
+    # Segments whose nlerp is well within the tolerance need no key (most, between close key
+    # poses): the search below would end at once for them; the margin covers rounding.
+    easy = _close_enough(times, quats, 0.5 * tol_deg) if len(times) > 1 else np.zeros(0, bool)
     out_t, out_q = [times[:1]], [quats[:1]]
     for i in range(len(times) - 1):
         q1 = quats[i + 1] if np.dot(quats[i], quats[i + 1]) >= 0 else -quats[i + 1]
+        if easy[i]:
+            out_t.append(times[i + 1:i + 2])
+            out_q.append(q1[None])
+            continue
         t, q = _segment(times[i], times[i + 1], quats[i], q1, tol_deg)
         out_t += [t, times[i + 1:i + 2]]
         out_q += [q.reshape(-1, 4), q1[None]]

@@ -52,3 +52,23 @@ def test_many_key_poses_keep_originals_and_hemisphere():
     idx = np.searchsorted(out_t, t)
     assert np.allclose(angle_deg(out_q[idx], q), 0.0, atol=1e-6)
     assert _worst(t, q, out_t, out_q) <= 0.1
+
+
+@pytest.mark.parametrize("seed, spread", [(4, 0.05), (5, 0.3), (6, 1.5)])
+def test_the_closed_form_shortcut_changes_no_key(seed, spread, monkeypatch):
+    """Segments the closed form lets through get exactly what the search gives them."""
+    from keypose.engine import slerp_keys as sk
+    rng = np.random.default_rng(seed)   # fixed seed: a random walk of key poses, near and far apart
+    steps = Rotation.from_rotvec(rng.normal(scale=spread, size=(60, 3)))
+    rots = [Rotation.identity()]
+    for r in steps:
+        rots.append(r * rots[-1])
+    q = np.array([r.as_quat(scalar_first=True) for r in rots])
+    for i in range(1, len(q)):                       # neighbours in one hemisphere, as documented
+        q[i] *= np.sign(q[i] @ q[i - 1]) or 1.0
+    t = np.cumsum(rng.integers(1, 12, size=len(q))).astype(float)
+    fast_t, fast_q = sk.slerp_keys(t, q)
+    monkeypatch.setattr(sk, "_close_enough", lambda times, quats, tol: np.zeros(len(times) - 1, bool))
+    slow_t, slow_q = sk.slerp_keys(t, q)
+    assert np.array_equal(fast_t, slow_t) and np.array_equal(fast_q, slow_q)
+    assert _worst(t, q, fast_t, fast_q) <= 0.1
