@@ -192,7 +192,9 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     axes as its transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.
     With ``place`` (and a main camera and the result's ``scale``), the motion is first moved
     to the weak-perspective depth that camera implies; callers that place it themselves
-    (the batch, aligned to a truth) pass ``place=False``.
+    (the batch, aligned to a truth) pass ``place=False``.  With ``place``, no ``matrix`` and
+    a result with world-frame arrays (and the placement setting World), the armature is keyed
+    in the world over a ground plane with the estimated camera (:mod:`addon.world_scene`).
     """
     from . import safety
     with safety.undo_on_error(context):       # a failure leaves no half-built skeleton behind
@@ -201,7 +203,11 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
 
 def _key_result(context, result: dict, *, mode, matrix, place, report):
     from ..runner import posemath
+    from . import world_scene
     s = getattr(context.scene, "keypose", None)
+    world = place and matrix is None and world_scene.wants_world(context, result)
+    if world:        # issue 13: keyed over the ground in the world, not in the camera's frame
+        loaded, (result, matrix) = result, world_scene.prepare(result)
     parent = None
     if matrix is None and s is not None and s.main_camera is not None:
         parent, matrix = s.main_camera, _cv_axes()
@@ -220,6 +226,8 @@ def _key_result(context, result: dict, *, mode, matrix, place, report):
                          "bones are stretched per frame to follow them")
     obj = armature.build_armature(context, lengths, matrix=matrix, parent=parent)
     armature.key_armature(context, obj, result, frame_start=start, mode=mode, report=report)
+    if world:
+        world_scene.build_world(context, obj, loaded, start, report=report)
     return obj
 
 

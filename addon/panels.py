@@ -137,6 +137,9 @@ class KEYPOSE_PT_reconstruct(_ClipPanel, bpy.types.Panel):
         col = self.layout.column()
         col.prop(s, "solver")
         col.prop(s, "key_mode")
+        col.prop(s, "placement")
+        if s.placement == 'WORLD':
+            col.prop(s, "world_scene_camera")
         col.prop(s, "main_camera")
         col.prop(s, "subject_height")
         col.prop(s, "result_path")

@@ -66,6 +66,12 @@ class KEYPOSE_PG_settings(bpy.types.PropertyGroup):
     subject_height: FloatProperty(name="Subject height", default=1.75, min=0.3, max=3.0, unit='LENGTH',
                                   description="The person's standing height in metres: gives the result its "
                                               "metric size, so it stands at the right depth in front of the main camera")
+    placement: EnumProperty(name="Placement", items=[
+        ("WORLD", "World", "Over a ground plane in the world, with the estimated camera, when the result has "
+                           "world-frame arrays (else in the camera's frame)"),
+        ("CAMERA", "Camera", "In the main camera's frame (follows the main camera if one is set)")])
+    world_scene_camera: BoolProperty(name="Make it the scene camera", default=False,
+                                     description="World placement: make the Keypose Camera the scene's camera")
     main_camera: PointerProperty(name="Main camera", type=bpy.types.Object, poll=_is_camera,
                                  description="Camera of the input video; places the armature in the world")
     ref_camera: PointerProperty(name="Reference camera", type=bpy.types.Object, poll=_is_camera,

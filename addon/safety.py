@@ -11,7 +11,8 @@ from contextlib import contextmanager
 
 import bpy
 
-COLLECTIONS = ("objects", "armatures", "meshes", "actions", "materials", "cameras", "images", "scenes")
+COLLECTIONS = ("objects", "armatures", "meshes", "actions", "materials", "cameras", "images", "scenes",
+               "collections")
 
 
 def _snapshot() -> dict:

@@ -19,7 +19,8 @@ from ..runner import compose, posemath
 from . import anim_compat, armature, jobs, tracks
 
 
-def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_start: int = 1):
+def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_start: int = 1,
+                    collection=None):
     """Create or update camera ``name`` matching OpenCV cameras.
 
     Parameters
@@ -32,6 +33,8 @@ def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_
         from scene frame ``frame_start`` on.
     width, height : int
         Image size; stored on the camera (``keypose_width``/``keypose_height``) for renders.
+    collection : bpy.types.Collection, optional
+        Where a new camera is linked (default the scene's master collection).
     """
     K, R, t = (np.asarray(a, float) for a in (K, R, t))
     if R.ndim == 2:
@@ -50,8 +53,9 @@ def camera_from_krt(context, name: str, K, R, t, width: int, height: int, frame_
     obj = bpy.data.objects.get(name)
     if obj is None:
         obj = bpy.data.objects.new(name, data)
-    if obj.name not in context.scene.collection.objects:
-        context.scene.collection.objects.link(obj)
+    coll = collection if collection is not None else context.scene.collection
+    if obj.name not in coll.objects:
+        coll.objects.link(obj)
     obj.rotation_mode = 'QUATERNION'
     obj["keypose_width"], obj["keypose_height"] = int(width), int(height)
     obj.matrix_world = Matrix(first["matrix_world"].tolist())
