@@ -16,7 +16,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper, orientation_helper
 
-from . import armature, jobs, tracks
+from . import armature, check_ops, jobs, tracks
 from ..engine import EngineError
 from ..engine.annotations import SETUP_MARKS
 from .annotate_ops import PREVIEW_NAME  # noqa: F401  (the preview armature's name)
@@ -455,4 +455,4 @@ CLASSES = (
     KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
     KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,
     KEYPOSE_OT_export_bvh, KEYPOSE_OT_export_fbx, KEYPOSE_OT_export_result,
-)
+) + check_ops.CLASSES            # issue 14: check views and the turntable

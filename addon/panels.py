@@ -161,6 +161,9 @@ class KEYPOSE_PT_verify(_ClipPanel, bpy.types.Panel):
         col.prop(s, "verify_engine")
         col.prop(s, "output_dir")
         col.operator("keypose.render_verification", icon='RENDER_STILL')
+        row = col.row(align=True)       # issue 14: 3D to check with one camera
+        row.operator("keypose.check_views", icon='VIEW_CAMERA')
+        row.operator("keypose.turntable", icon='FILE_MOVIE')
 
 
 class KEYPOSE_PT_export(_ClipPanel, bpy.types.Panel):

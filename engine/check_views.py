@@ -54,12 +54,70 @@ def facing_axes(joints_3d: np.ndarray) -> np.ndarray:
     return np.stack([left, up, forward])
 
 
+VIEWS = ("side", "top")
+MARGIN = 0.85
+"""Share of a view's tile the clip's whole motion spans."""
+
+
+def view_basis(axes: np.ndarray, view: str) -> np.ndarray:
+    """(3, 3) rows: a view's image right, image up and the direction toward its viewer.
+
+    Parameters
+    ----------
+    axes : ndarray of shape (3, 3)
+        :func:`facing_axes` rows ``left``, ``up``, ``forward`` (camera frame).
+    view : {'side', 'top'}
+        ``side``: the person's front to the right, up up (seen from their right-hand side);
+        ``top``: seen from above, their left to the right and their front down the image.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        Right-handed rows (right x up = toward the viewer): a camera's x, y and z axes with
+        Blender's convention (looking down its -z).
+    """
+    left, up, forward = np.asarray(axes, float)
+    right, image_up = (forward, up) if view == "side" else (left, -forward)
+    return np.stack([right, image_up, np.cross(right, image_up)])
+
+
 def _project(points: np.ndarray, axes: np.ndarray, view: str) -> np.ndarray:
     """(..., 2) view coordinates (right, up) of camera-frame points."""
-    left, up, forward = (points @ axes.T)[..., 0], (points @ axes.T)[..., 1], (points @ axes.T)[..., 2]
-    if view == "side":     # seen from the person's left side: forward (their front) to the right
-        return np.stack([forward, up], axis=-1)
-    return np.stack([left, -forward], axis=-1)  # top: seen from above, their front down the image
+    return np.asarray(points, float) @ view_basis(axes, view)[:2].T
+
+
+def view_extent(joints_3d: np.ndarray, axes: np.ndarray, view: str) -> tuple:
+    """``(centre (2,), span)``: the middle and the larger side of the clip's motion in a view."""
+    p = _project(np.asarray(joints_3d, float), axes, view).reshape(-1, 2)
+    p = p[np.isfinite(p).all(axis=1)]
+    lo, hi = (p.min(axis=0), p.max(axis=0)) if len(p) else (np.zeros(2), np.ones(2))
+    return 0.5 * (lo + hi), float(max((hi - lo).max(), 1e-9))
+
+
+def view_camera(joints_3d: np.ndarray, axes: np.ndarray, view: str) -> dict:
+    """An orthographic camera that sees what the check picture's view shows.
+
+    Parameters
+    ----------
+    joints_3d : ndarray of shape (N, 15, 3)
+    axes : ndarray of shape (3, 3)
+        :func:`facing_axes`.
+    view : {'side', 'top'}
+
+    Returns
+    -------
+    dict
+        ``basis (3, 3)`` (:func:`view_basis`), ``target (3,)`` the point at the tile's centre
+        (at the motion's mean depth along the view), ``width`` of the square it sees (the
+        motion spans :data:`MARGIN` of it), ``depth`` of the motion along the view.
+    """
+    X = np.asarray(joints_3d, float).reshape(-1, 3)
+    X = X[np.isfinite(X).all(axis=1)]
+    basis = view_basis(axes, view)
+    centre, span = view_extent(X, axes, view)
+    toward = X @ basis[2] if len(X) else np.zeros(1)
+    target = centre[0] * basis[0] + centre[1] * basis[1] + 0.5 * (toward.min() + toward.max()) * basis[2]
+    return {"basis": basis, "target": target, "width": span / MARGIN, "depth": float(np.ptp(toward))}
 
 
 def _draw_skeleton(canvas, pts2d: np.ndarray, thickness: int = 2) -> None:
@@ -81,13 +139,9 @@ def _names():
 def view_frames(joints_3d: np.ndarray, axes: np.ndarray, size: int):
     """Per view, a function from camera-frame joints (15, 3) to tile pixels, one scale for the clip."""
     out = {}
-    for view in ("side", "top"):
-        p = _project(np.asarray(joints_3d, float), axes, view).reshape(-1, 2)
-        p = p[np.isfinite(p).all(axis=1)]
-        lo, hi = (p.min(axis=0), p.max(axis=0)) if len(p) else (np.zeros(2), np.ones(2))
-        span = float(max((hi - lo).max(), 1e-9))
-        scale = 0.85 * size / span
-        centre = 0.5 * (lo + hi)
+    for view in VIEWS:
+        centre, span = view_extent(joints_3d, axes, view)
+        scale = MARGIN * size / span
 
         def to_px(X, view=view, scale=scale, centre=centre):
             q = _project(np.asarray(X, float), axes, view)

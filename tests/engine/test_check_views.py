@@ -54,3 +54,24 @@ def test_pictures_are_written_with_a_sheet(tmp_path):
     assert cv2.imread(str(out["sheet"])) is not None
     # a frame that cannot be decoded still gets its views
     assert check_picture(None, x2d[0], X[0], view_frames(X, facing_axes(X), 256), 0).shape[0] == 256
+
+
+@pytest.mark.parametrize("turn", [0.0, 60.0, 150.0])
+def test_view_camera_sees_the_views_picture(turn):
+    """The camera of each view (rows right, up, toward the viewer; right-handed) centred on its
+    target with its width shows every joint where the view's tile draws it."""
+    from keypose.engine.check_views import view_basis, view_camera
+    X = np.stack([pose(0.0, turn), pose(0.35, turn)])
+    axes = facing_axes(X)
+    size = 200
+    views = view_frames(X, axes, size)
+    for view in ("side", "top"):
+        cam = view_camera(X, axes, view)
+        B = cam["basis"]
+        assert np.allclose(B @ B.T, np.eye(3)) and np.linalg.det(B) == pytest.approx(1.0)
+        assert np.allclose(B, view_basis(axes, view))
+        q = (X[1] - cam["target"]) @ B[:2].T / cam["width"]          # -0.5 .. 0.5 across the camera
+        want = views[view](X[1]) / size - 0.5
+        assert np.allclose(q[:, 0], want[:, 0]) and np.allclose(q[:, 1], -want[:, 1])
+    # the top view looks down: toward its viewer is up
+    assert np.allclose(view_camera(X, axes, "top")["basis"][2], axes[1])
