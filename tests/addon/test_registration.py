@@ -45,6 +45,7 @@ def test_operators_follow_the_naming_and_have_descriptions():
         # each says when it can run (its own poll, or one shared with its sibling operators)
         assert any("poll" in base.__dict__ for base in cls.__mro__ if base.__module__ == cls.__module__), cls.__name__
         changes_data = cls.__name__ not in ("KEYPOSE_OT_learn_subject", "KEYPOSE_OT_render_verification",
+                                            "KEYPOSE_OT_turntable",
                                             "KEYPOSE_OT_export_annotations", "KEYPOSE_OT_export_bvh",
                                             "KEYPOSE_OT_export_fbx", "KEYPOSE_OT_export_result")
         assert ('UNDO' in getattr(cls, "bl_options", set())) == changes_data, cls.__name__
