@@ -174,12 +174,10 @@ def test_reconstruct_keys_the_result_and_exports(clip, truth, cache_dir, tmp_pat
     # The batch's run path: its first frame and the world arrays (the scene's camera is seen).
     assert int(result["first_frame"]) == 0 and result["joints_world"].shape == result["joints_3d"].shape
     obj = bpy.data.objects[armature.ARMATURE_NAME]
-    M = armature.fixed_transform()
-    scale = np.abs(result["joints_3d"]).max()
+    # World placement (the default with world arrays): the armature walks on joints_world (m).
     for row in (0, len(result["joints_3d"]) // 2, len(result["joints_3d"]) - 1):
         bpy.context.scene.frame_set(tracks.engine_to_scene_frame(clip, row))
-        want = result["joints_3d"][row] @ M[:3, :3].T + M[:3, 3]
-        assert np.abs(armature.joint_world_positions(obj) - want).max() < 1e-4 * scale
+        assert np.abs(armature.joint_world_positions(obj) - result["joints_world"][row]).max() < 1e-3
 
     assert bpy.ops.keypose.export_result(filepath=str(tmp_path / "copy.npz")) == {'FINISHED'}
     assert np.array_equal(results.load(tmp_path / "copy.npz")["joints_3d"], result["joints_3d"])
