@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 import bpy
+import numpy as np
 from mathutils import Matrix
 
 from ..engine import EngineError
@@ -38,12 +39,16 @@ def _linked_objects(arm) -> set:
     return objects
 
 
-def _render_scene(source, arm, size: int):
+def _render_scene(source, arm, size: int, made: dict):
+    """The render scene and its camera; their names go into ``made`` as they are created."""
     scene = bpy.data.scenes.new(RENDER_SCENE)
+    made["scenes"] = scene.name
     for obj in _linked_objects(arm):
         scene.collection.objects.link(obj)
     data = bpy.data.cameras.new(CAMERA)
+    made["cameras"] = data.name
     cam = bpy.data.objects.new(CAMERA, data)
+    made["objects"] = cam.name
     scene.collection.objects.link(cam)
     scene.camera = cam
     r = scene.render
@@ -108,36 +113,42 @@ def render_turntable(context, path, frame_start: int, frame_end: int, *, size: i
     if frame_end <= frame_start:
         raise EngineError(f"turntable: frames {frame_start}..{frame_end}: give at least two frames, first < last")
     size = max(16, int(size) // 2 * 2)
-    source = context.scene
     frames = list(range(int(frame_start), int(frame_end) + 1))
-    orbit = viewmath.orbit(check_views.armature_joints(context, arm, frames),
-                           source.render.fps / source.render.fps_base, turns)
+    total = len(frames) + len(frames) // 10 + 1            # reading the motion costs ~ a tenth of rendering
+    joints = []
+    for i in range(0, len(frames), 100):
+        yield i // 10, total, "Turntable: reading the motion"
+        arm = check_views.skeleton(context)      # looked up again: a modal run resumes on later ticks
+        joints.append(check_views.armature_joints(context, arm, frames[i:i + 100]))
+    source = context.scene
+    fps = (source.render.fps, source.render.fps_base)
+    orbit = viewmath.orbit(np.concatenate(joints), fps[0] / fps[1], turns)
+    done, arm_name = len(frames) // 10, arm.name
     work = Path(tempfile.mkdtemp(prefix="keypose-turntable-"))
     images = set(bpy.data.images)          # rendering adds a "Render Result" image: not left behind
-    scene, cam = _render_scene(source, arm, size)
-    names = (scene.name, cam.name, cam.data.name)
-    cam.data.type, cam.data.ortho_scale, cam.data.clip_end = 'ORTHO', orbit["ortho_scale"], orbit["clip_end"]
+    made = {}
     try:
+        scene, cam = _render_scene(source, arm, size, made)
+        names = (scene.name, cam.name)
+        cam.data.type, cam.data.ortho_scale, cam.data.clip_end = 'ORTHO', orbit["ortho_scale"], orbit["clip_end"]
         for i, frame in enumerate(frames):
-            yield i, len(frames) + 1, f"Turntable: frame {frame}"
+            yield done + i, total, f"Turntable: frame {frame}"
             scene, cam = bpy.data.scenes.get(names[0]), bpy.data.objects.get(names[1])
-            if scene is None or cam is None or bpy.data.objects.get(arm.name) is None:
+            if scene is None or cam is None or bpy.data.objects.get(arm_name) is None:
                 raise EngineError("the turntable's scene or the armature was removed while it rendered")
             cam.matrix_world = Matrix(orbit["matrix"][i].tolist())
             scene.render.filepath = str(work / f"{i:05d}.png")
             _render_still(scene, frame)
-        yield len(frames), len(frames) + 1, "Turntable: encoding the MP4"
-        movie = _encode(work, len(frames), (source.render.fps, source.render.fps_base), size, work / "movie" / "t")
+        yield total - 1, total, "Turntable: encoding the MP4"
+        movie = _encode(work, len(frames), fps, size, work / "movie" / "t")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(path, movie.read_bytes())
-    finally:
-        if bpy.data.scenes.get(names[0]) is not None:
-            bpy.data.scenes.remove(bpy.data.scenes[names[0]])
-        if bpy.data.objects.get(names[1]) is not None:
-            bpy.data.objects.remove(bpy.data.objects[names[1]])
-        if bpy.data.cameras.get(names[2]) is not None:
-            bpy.data.cameras.remove(bpy.data.cameras[names[2]])
+    finally:        # everything made here goes, whatever happened (the scenes before their camera)
+        for kind in ("scenes", "objects", "cameras"):
+            coll = getattr(bpy.data, kind)
+            if made.get(kind) is not None and coll.get(made[kind]) is not None:
+                coll.remove(coll[made[kind]])
         for image in [im for im in bpy.data.images if im not in images and im.type == 'RENDER_RESULT']:
             bpy.data.images.remove(image)
         shutil.rmtree(work, ignore_errors=True)

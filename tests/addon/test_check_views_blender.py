@@ -101,3 +101,16 @@ def test_turntable_refuses_an_empty_range_and_leaves_nothing(keyed, clip, tmp_pa
     with pytest.raises(RuntimeError, match="at least two frames"):
         bpy.ops.keypose.turntable(frame_start=20, frame_end=20, filepath=str(out))
     assert not out.exists() and scene_settings(bpy.context.scene) == before
+
+
+def test_a_turntable_stopped_half_way_leaves_nothing(keyed, clip, tmp_path):
+    """Esc in a modal run closes the generator between frames: its scenes and camera go."""
+    from keypose.addon import turntable
+    before = scene_settings(bpy.context.scene)
+    out = tmp_path / "turn.mp4"
+    gen = turntable.render_turntable(bpy.context, out, clip.frame_start, clip.frame_start + 30, size=32)
+    for _ in range(8):
+        next(gen)
+    assert bpy.data.scenes.get(turntable.RENDER_SCENE) is not None
+    gen.close()
+    assert not out.exists() and scene_settings(bpy.context.scene) == before
