@@ -9,7 +9,7 @@ from .opsupport import _need_armature, abspath, settings_of
 
 
 class KEYPOSE_OT_check_views(bpy.types.Operator):
-    """Set up the side and top cameras of the check pictures (placed from the person's facing); the scene camera stays"""
+    """Set up the side and top cameras of the check pictures, placed from the person's facing (scene camera kept)"""
     bl_idname = "keypose.check_views"
     bl_label = "Check Views"
     bl_options = {'REGISTER', 'UNDO'}
@@ -32,7 +32,7 @@ class KEYPOSE_OT_check_views(bpy.types.Operator):
 
 
 class KEYPOSE_OT_turntable(jobs.JobOperator, bpy.types.Operator):
-    """Render an MP4 of a camera circling the armature over a frame range (Workbench, in a scene of its own); Esc cancels"""
+    """Render an MP4 of a camera circling the armature over a frame range (Workbench, own scene); Esc cancels"""
     bl_idname = "keypose.turntable"
     bl_label = "Turntable"
     bl_options = {'REGISTER'}
@@ -40,7 +40,7 @@ class KEYPOSE_OT_turntable(jobs.JobOperator, bpy.types.Operator):
     frame_end: IntProperty(name="Last frame", default=0, description="Scene frame; 0: the scene's last")
     filepath: StringProperty(name="File", subtype='FILE_PATH', default="",
                              description="The MP4 to write; empty: turntable.mp4 in the output folder")
-    size: IntProperty(name="Size", default=512, min=16, max=4096, description="Square picture side, pixels")
+    size: IntProperty(name="Size", default=384, min=16, max=4096, description="Square picture side, pixels")
     turns: FloatProperty(name="Turns", default=1.0, min=0.05, max=20.0, description="Full turns over the range")
 
     @classmethod

@@ -95,7 +95,7 @@ def _encode(frames_dir: Path, count: int, fps: tuple, size: int, out_stem: Path)
     return movies[0]
 
 
-def render_turntable(context, path, frame_start: int, frame_end: int, *, size: int = 512, turns: float = 1.0):
+def render_turntable(context, path, frame_start: int, frame_end: int, *, size: int = 384, turns: float = 1.0):
     """Generator: render the turntable, yielding ``(done, total, label)``; returns ``path``.
 
     Parameters

@@ -8,7 +8,7 @@ clip, then prints, over every frame: the largest distance of an armature joint f
 ``joints_world`` and the result camera's own projection (px), the overlay error (the median
 distance between that projection and the result's ``joints_2d``: the world solve's
 reprojection, not the add-on's), whether the contact properties equal ``contact``, the seconds
-of Load Result, and with ``--turntable N`` the seconds of an N-frame 512 px turntable.
+of Load Result, and with ``--turntable N`` the seconds of an N-frame 384 px turntable.
 """
 import argparse
 import sys
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             out = Path(tmp) / "t.mp4"
             bpy.ops.keypose.turntable(frame_start=start, frame_end=start + args.turntable - 1, filepath=str(out))
-            print(f"turntable, {args.turntable} frames at 512 px: {time.perf_counter() - t0:.1f} s, "
+            print(f"turntable, {args.turntable} frames at 384 px: {time.perf_counter() - t0:.1f} s, "
                   f"{out.stat().st_size / 1e3:.0f} kB")
     return 0
 

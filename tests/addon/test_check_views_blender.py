@@ -57,10 +57,9 @@ def test_check_cameras_see_what_the_engine_check_views_show(keyed, clip, truth):
         worst = 0.0
         for row in (0, 30, 77, len(X) - 1):
             want = views[view](X[row]) / size
-            got = np.array([world_to_camera_view(scene, cam, Vector(p.tolist()))[:2] for p in truth["joints_world"][row]])
-            got[:, 1] = 1.0 - got[:, 1]
+            co = np.array([world_to_camera_view(scene, cam, Vector(p.tolist())) for p in truth["joints_world"][row]])
+            got, depth = np.c_[co[:, 0], 1.0 - co[:, 1]], co[:, 2]
             worst = max(worst, float(np.abs(got - want).max()))
-            depth = np.array([world_to_camera_view(scene, cam, Vector(p.tolist()))[2] for p in truth["joints_world"][row]])
             assert (depth > cam.data.clip_start).all() and (depth < cam.data.clip_end).all()
         assert worst < 1e-5, (view, worst)
     after = scene_settings(scene)
