@@ -11,7 +11,7 @@ frame, and :func:`build_world` (after keying) adds, in a collection of its own
   (lens from the focal length, the clip's width and a 36 mm sensor), the input clip as its
   background image, so the overlay can be checked from the camera view;
 - keyed custom properties ``keypose_contact_l`` / ``keypose_contact_r`` (0/1 per frame) on the
-  armature object.
+  armature object, and the shins keyed light blue on the frames their foot is down.
 
 Nothing of the user's changes: the scene camera stays unless ``world_scene_camera`` is set.
 The math is in :mod:`runner.worldmath`.
@@ -135,6 +135,35 @@ def key_contact(arm, result: dict, frame_start: int) -> None:
         if action is not None:
             curves = anim_compat.fcurves_for(action, arm)
             anim_compat.key_curve(curves, f'["{prop}"]', 0, "Keypose Contact", frames, values[:, k], "CONSTANT")
+    colour_contact(arm, result, frame_start, action)
+
+
+SHINS = ("l_knee-l_ankle", "r_knee-r_ankle")
+CONTACT_COLOUR = (0.15, 0.75, 1.0)
+"""A shin's colour on the frames its foot is on the ground (otherwise its confidence colour)."""
+
+
+def colour_contact(arm, result: dict, frame_start: int, action) -> None:
+    """Key each shin's custom bone colour: :data:`CONTACT_COLOUR` in contact, else the theme
+    colour :func:`armature.mark_confidence` gave it (bone colours exist from Blender 4.0 on)."""
+    if action is None or not hasattr(arm.pose.bones[SHINS[0]], "color"):
+        return
+    values = worldmath.contact_values(result).astype(bool)
+    frames = frame_start + np.arange(len(values), dtype=np.float64)
+    sets = bpy.context.preferences.themes[0].bone_color_sets
+    curves = anim_compat.fcurves_for(action, arm)
+    for k, bone in enumerate(SHINS):
+        pb = arm.pose.bones[bone]
+        palette = pb.color.palette
+        theme = sets[int(palette[5:]) - 1] if palette.startswith("THEME") else None
+        base = tuple(theme.normal) if theme is not None else tuple(pb.color.custom.normal)
+        if theme is not None:
+            pb.color.custom.select, pb.color.custom.active = tuple(theme.select), tuple(theme.active)
+        pb.color.palette = 'CUSTOM'
+        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].color.custom.normal'
+        for i in range(3):
+            anim_compat.key_curve(curves, path, i, bone, frames,
+                                  np.where(values[:, k], CONTACT_COLOUR[i], base[i]), "CONSTANT")
 
 
 def build_world(context, arm, result: dict, frame_start: int, report=print) -> dict:

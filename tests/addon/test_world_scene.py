@@ -80,6 +80,9 @@ def test_contact_properties_follow_the_contact_array(clip, truth):
         bpy.context.scene.frame_set(clip.frame_start + row)
         got = [obj[p] for p in world_scene.CONTACT_PROPS]
         assert got == [int(v) for v in result["contact"][row]], row
+        for k, bone in enumerate(world_scene.SHINS):
+            colour = tuple(obj.pose.bones[bone].color.custom.normal)        # stored in 8 bits
+            assert (colour == pytest.approx(world_scene.CONTACT_COLOUR, abs=0.005)) == bool(result["contact"][row, k])
 
 
 def test_ground_plane_lies_at_z0_under_the_path(clip, truth):
