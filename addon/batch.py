@@ -166,6 +166,9 @@ def _blender_outputs(result, settings, source, truth, ref_camera, outcome) -> di
     # camera implies, and scene.blend keeps the height for the person who opens it.
     # result.npz keeps the engine's own numbers.
     s.subject_height = settings.person_height
+    # The verification renders look from the reference camera, in its own world: the
+    # armature is keyed in the main camera's frame for them, not over our estimated ground.
+    s.placement = 'CAMERA'
     place = ref_camera is not None and ("blend" in ref_camera or ref_camera.get("main") is not None)
     operators.key_result(context, result, mode="DENSE", place=place, report=_report)
     t["keying"] = time.monotonic() - t0

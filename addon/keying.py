@@ -18,7 +18,7 @@ that fails, leaves the file as it was (:func:`.safety.undo_on_error` removes wha
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import bpy
@@ -26,7 +26,7 @@ import numpy as np
 
 from ..engine import EngineError
 from ..engine.skeleton import LINK_NAMES
-from ..runner import keyplan, posemath
+from ..runner import keyplan, posemath, worldmath
 from . import anim_compat, armature as _armature, safety, tracks
 
 KEYS_PER_STEP = 20_000
@@ -53,6 +53,8 @@ class Target:
     frame_start: int = 1
     height: Optional[float] = None
     K: Optional[np.ndarray] = None
+    world: bool = False
+    """Key a result that has world arrays in the world, over the ground (issue 13)."""
 
 
 @dataclass
@@ -62,6 +64,8 @@ class Prepared:
     lengths: np.ndarray
     plan: keyplan.KeyPlan
     notes: list
+    world: Optional[dict] = None
+    """The loaded result, when it is keyed in the world (:mod:`.world_scene` builds the rest)."""
 
 
 def cv_axes() -> np.ndarray:
@@ -93,7 +97,8 @@ def gather(context, *, mode: str = "DENSE", matrix=None, place: bool = True, row
     s = getattr(context.scene, "keypose", None)
     clip = s.clip if s is not None else None
     start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
-    target = Target(mode=mode, matrix=matrix, frame_start=int(start))
+    world = place and matrix is None and getattr(s, "placement", 'WORLD') == 'WORLD'
+    target = Target(mode=mode, matrix=matrix, frame_start=int(start), world=world)
     camera = s.main_camera if s is not None else None
     if matrix is None and camera is not None:
         target.parent, target.matrix = camera.name, cv_axes()
@@ -143,6 +148,11 @@ def prepare(target: Target, result: dict) -> Prepared:
     :func:`engine.placement.place_in_camera`), so a reference camera sees the armature too.
     """
     notes = []
+    loaded = None
+    if target.world and worldmath.has_world(result):
+        # Keyed over the ground in the world, not in the (moving) camera's frame.
+        loaded, result = result, worldmath.armature_result(result)
+        target = replace(target, matrix=worldmath.armature_matrix(), parent=None, K=None)
     if target.K is not None and "scale" in result:
         from ..engine.placement import place_in_camera, to_subject_height
         result = to_subject_height(result, target.height)
@@ -154,7 +164,7 @@ def prepare(target: Target, result: dict) -> Prepared:
         notes.append(f"the result's limb lengths vary by up to {100 * worst:.2f}% over the frames; "
                      "bones are stretched per frame to follow them")
     plan = keyplan.plan_keys(result, lengths, target.frame_start, target.mode)
-    return Prepared(target, lengths, plan, notes)
+    return Prepared(target, lengths, plan, notes, loaded)
 
 
 def build_for(prepared: Prepared) -> Callable:
@@ -201,6 +211,9 @@ def key_steps(context, prepared: Prepared, build: Optional[Callable] = None, *, 
             yield done, total, f"Keying {len(plan.frames)} frames"
         obj = build(context)
         info = attach(context, obj, plan, staged, report=report)
+        if prepared.world is not None:
+            from . import world_scene
+            world_scene.build_world(context, obj, prepared.world, prepared.target.frame_start, report=report)
     return obj, info
 
 

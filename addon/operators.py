@@ -16,7 +16,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper, orientation_helper
 
-from . import armature, jobs, tracks
+from . import armature, check_ops, jobs, tracks
 from ..engine import EngineError
 from ..engine.annotations import SETUP_MARKS
 from .annotate_ops import PREVIEW_NAME  # noqa: F401  (the preview armature's name)
@@ -192,7 +192,10 @@ def key_result(context, result: dict, *, mode: str = "DENSE", matrix=None, place
     (so it follows a moving camera) with the OpenCV -> Blender camera axes as its
     transform; otherwise it is :data:`posemath.CAM_TO_BLENDER`.  With ``place`` (and a main
     camera and the result's ``scale``), the motion is stood at the depth that camera
-    implies for the scene's subject height.  A failure leaves no half-built skeleton.
+    implies for the scene's subject height.  With ``place``, no ``matrix`` and a result
+    with world-frame arrays (and the placement setting World), the armature is keyed in the
+    world over a ground plane with the estimated camera (:mod:`addon.world_scene`).  A
+    failure leaves no half-built skeleton.
     """
     from . import keying
     return keying.key_now(context, result, mode=mode, matrix=matrix, place=place, report=report)
@@ -404,4 +407,4 @@ CLASSES = (
     KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
     KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,
     KEYPOSE_OT_export_bvh, KEYPOSE_OT_export_fbx, KEYPOSE_OT_export_result,
-)
+) + check_ops.CLASSES            # issue 14: check views and the turntable
