@@ -157,6 +157,8 @@ class KEYPOSE_OT_toggle_depth(bpy.types.Operator):
         depth = list(item.depth)
         depth[k] = 0 if self.unset else -1 if depth[k] == 1 else 1      # unset -> away -> toward -> away ...
         item.depth = depth
+        from .depth_ops import mark_set
+        mark_set(item, k)                  # the person's flag now, not the prior's proposal
         if bpy.data.objects.get(PREVIEW_NAME) is not None:
             try:
                 update_preview(context)

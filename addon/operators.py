@@ -24,6 +24,7 @@ from .annotate_ops import (
     KEYPOSE_OT_add_joint_markers, KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations,
     KEYPOSE_OT_preview_lift, KEYPOSE_OT_propose_joints, KEYPOSE_OT_reset_lengths, KEYPOSE_OT_toggle_depth,
     KEYPOSE_OT_use_frame_as_keyframe)
+from .depth_ops import KEYPOSE_OT_propose_depth
 from .opsupport import (
     _need_armature, _need_clip, _need_keyframes, _need_setup, _setup_or_error, abspath, analysis_inputs,
     current_frame, run_analyse, settings_of)
@@ -443,7 +444,7 @@ CLASSES = (
     KEYPOSE_OT_load_clip, KEYPOSE_OT_add_setup_tracks, KEYPOSE_OT_learn_subject,
     KEYPOSE_OT_find_keyframes, KEYPOSE_OT_use_frame_as_keyframe, KEYPOSE_OT_add_joint_markers,
     KEYPOSE_OT_propose_joints,
-    KEYPOSE_OT_toggle_depth, KEYPOSE_OT_preview_lift, KEYPOSE_OT_reset_lengths,
+    KEYPOSE_OT_toggle_depth, KEYPOSE_OT_propose_depth, KEYPOSE_OT_preview_lift, KEYPOSE_OT_reset_lengths,
     KEYPOSE_OT_export_annotations, KEYPOSE_OT_import_annotations, KEYPOSE_OT_load_result,
     KEYPOSE_OT_reconstruct, KEYPOSE_OT_camera_from_truth, KEYPOSE_OT_render_verification,
     KEYPOSE_OT_export_bvh, KEYPOSE_OT_export_fbx, KEYPOSE_OT_export_result,

@@ -102,20 +102,7 @@ class KEYPOSE_PT_annotate(_ClipPanel, bpy.types.Panel):
         layout.operator("keypose.use_frame_as_keyframe", icon='KEYFRAME')
         item = s.keyframes[s.keyframe_index] if 0 <= s.keyframe_index < len(s.keyframes) else None
         if item is not None:
-            box = layout.box()
-            box.label(text=f"Depth on keyframe {item.frame} (nearer end)")
-            grid = box.grid_flow(columns=2, align=True)
-            for k, name in enumerate(LINK_NAMES):
-                state = {1: "away", -1: "toward", 0: "unset"}[item.depth[k]]
-                row = grid.row(align=True)
-                op = row.operator("keypose.toggle_depth", text=f"{name}: {state}",
-                                  icon='SORT_DESC' if item.depth[k] > 0 else 'SORT_ASC' if item.depth[k] < 0 else 'DOT')
-                op.link = name
-                sub = row.row(align=True)
-                sub.enabled = item.depth[k] != 0
-                op = sub.operator("keypose.toggle_depth", text="", icon='X')
-                op.link, op.unset = name, True
-            box.operator("keypose.preview_lift", icon='ARMATURE_DATA')
+            _depth_box(layout.box(), item)
         box = layout.box()
         box.prop(s, "use_custom_lengths")
         col = box.column(align=True)
@@ -126,6 +113,35 @@ class KEYPOSE_PT_annotate(_ClipPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("keypose.import_annotations", icon='IMPORT')
         row.operator("keypose.export_annotations", icon='EXPORT')
+
+
+def _depth_box(box, item) -> None:
+    """Each link's flag, whether the prior proposed it (with its probability) or the person set
+    it; proposals below the doubt threshold are drawn in red for the person to set."""
+    from ..engine.prior.propose import DOUBTFUL
+    doubtful = sum(item.proposed[k] and item.depth[k] != 0 and item.probability[k] < DOUBTFUL
+                   for k in range(len(LINK_NAMES)))
+    box.label(text=f"Depth on keyframe {item.frame} (nearer end)")
+    row = box.row(align=True)
+    row.operator("keypose.propose_depth", icon='AUTO').all_keyframes = False
+    row.operator("keypose.propose_depth", text="All Keyframes").all_keyframes = True
+    if doubtful:
+        box.label(text=f"{doubtful} doubtful proposal(s): check and set them", icon='ERROR')
+    grid = box.grid_flow(columns=2, align=True)
+    for k, name in enumerate(LINK_NAMES):
+        state = {1: "away", -1: "toward", 0: "unset"}[item.depth[k]]
+        proposed = bool(item.proposed[k]) and item.depth[k] != 0
+        row = grid.row(align=True)
+        row.alert = proposed and item.probability[k] < DOUBTFUL
+        op = row.operator("keypose.toggle_depth", text=f"{name}: {state}",
+                          icon='SORT_DESC' if item.depth[k] > 0 else 'SORT_ASC' if item.depth[k] < 0 else 'DOT')
+        op.link = name
+        row.label(text=f"proposed {item.probability[k]:.2f}" if proposed else "set" if item.depth[k] else "")
+        sub = row.row(align=True)
+        sub.enabled = item.depth[k] != 0
+        op = sub.operator("keypose.toggle_depth", text="", icon='X')
+        op.link, op.unset = name, True
+    box.operator("keypose.preview_lift", icon='ARMATURE_DATA')
 
 
 class KEYPOSE_PT_reconstruct(_ClipPanel, bpy.types.Panel):

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+from bpy.props import (BoolProperty, BoolVectorProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, IntVectorProperty, PointerProperty,
                        StringProperty)
 
@@ -29,6 +29,10 @@ class KEYPOSE_PG_keyframe(bpy.types.PropertyGroup):
     kept: BoolProperty(name="Kept", description="Annotated earlier; not chosen by the latest analysis")
     depth: IntVectorProperty(name="Depth", size=L, min=-1, max=1, default=[0] * L,
                              description="Per link: +1 child end away from the camera, -1 toward, 0 unset")
+    proposed: BoolVectorProperty(name="Proposed", size=L, default=[False] * L,
+                                 description="Per link: the flag is the pose prior's proposal, not set by you")
+    probability: FloatVectorProperty(name="Probability", size=L, min=0.0, max=1.0, default=[1.0] * L,
+                                     description="Per link: the pose prior's probability of its proposed flag")
 
 
 class KEYPOSE_PG_settings(bpy.types.PropertyGroup):

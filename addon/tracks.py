@@ -219,7 +219,27 @@ def read_annotations(clip, settings) -> Annotations:
                       setup=read_setup(clip, settings))
     for frame in annotated_frames(clip):
         ann.set_keyframe(frame, joints_at(clip, frame), _depth_of(settings, frame), _parts_of(settings, frame))
+    _read_proposed(settings, ann)
     return ann
+
+
+def _read_proposed(settings, ann: Annotations) -> None:
+    """Which flags are the prior's proposals (and their probabilities), from the keyframe list."""
+    from ..engine.skeleton import LINK_NAMES
+    have = set(int(f) for f in ann.frames)
+    for item in settings.keyframes:
+        links = [k for k in range(L) if item.proposed[k] and item.depth[k] != 0]
+        if item.frame in have and links:
+            ann.proposed[item.frame] = tuple(LINK_NAMES[k] for k in links)
+            ann.probability[item.frame] = {LINK_NAMES[k]: float(item.probability[k]) for k in links}
+
+
+def _write_proposed(item, ann: Annotations, frame: int) -> None:
+    from ..engine.skeleton import LINK_NAMES
+    names = set(ann.proposed.get(frame, ()))
+    prob = ann.probability.get(frame, {})
+    item.proposed = [n in names for n in LINK_NAMES]
+    item.probability = [float(prob.get(n, 1.0)) for n in LINK_NAMES]
 
 
 def write_annotations(clip, settings, ann: Annotations) -> None:
@@ -237,6 +257,7 @@ def write_annotations(clip, settings, ann: Annotations) -> None:
                 set_marker(clip, joint_track_name(name), int(frame), ann.joints[k, j])
         item = ensure_keyframe_item(settings, int(frame))
         item.depth = [int(v) for v in ann.depth[k]]
+        _write_proposed(item, ann, int(frame))
         item.upper = "upper" in ann.parts[k]
         item.lower = "lower" in ann.parts[k]
     if ann.setup is not None:

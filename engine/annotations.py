@@ -15,8 +15,10 @@ Format ``keypose-annotations``, version 1, JSON::
          "parts": ["upper", "lower"],          # which keyframe sets chose it
          "joints": {"head": [x, y], "neck": [x, y], ...},  # null or absent = not marked
          "depth": {"neck-head": "toward", "r_elbow-r_wrist": "away", ...},
-         "proposed": ["neck-head", ...]}      # optional: flags the pose prior proposed and
-      ]                                       # the person left; absent = every flag set
+         "proposed": ["neck-head", ...],      # optional: flags the pose prior proposed and
+                                              # the person left; absent = every flag set
+         "probability": {"neck-head": 0.97, ...}}  # optional: the prior's probability of
+      ]                                       # each proposed flag
     }
 
 Pixels are (x, y) from the top-left.  A link's ``depth`` says where its child end lies
@@ -68,6 +70,8 @@ class Annotations:
     proposed : dict
         ``{frame: tuple of link names}``: flags proposed by the pose prior and left by the
         person (:func:`engine.prior.propose.propose_from_clicks`); other flags were set.
+    probability : dict
+        ``{frame: {link name: p}}``: the prior's probability of each proposed flag.
     """
     frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     joints: np.ndarray = field(default_factory=lambda: np.zeros((0, J, 2)))
@@ -78,6 +82,7 @@ class Annotations:
     image_size: Optional[tuple] = None
     video: str = ""
     proposed: dict = field(default_factory=dict)
+    probability: dict = field(default_factory=dict)
 
     def lengths(self) -> np.ndarray:
         """(L,) limb lengths to use: the annotated ones or the anthropometric table."""
@@ -310,6 +315,9 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
                 raise EngineError(f"{source}: keyframe {entry[0]}: 'proposed' must list link names; "
                                   f"links are {list(LINK_NAMES)}")
             ann.proposed[entry[0]] = tuple(proposed)
+        probability = _probability(row.get("probability"), source, entry[0])
+        if probability:
+            ann.probability[entry[0]] = probability
     parsed.sort(key=lambda e: e[0])  # one sort, not an insertion per keyframe
     K = len(parsed)
     ann.frames = np.array([e[0] for e in parsed], np.int64).reshape(K)
@@ -317,6 +325,24 @@ def from_dict(doc: dict, source: str = "annotations") -> Annotations:
     ann.depth = np.array([e[2] for e in parsed], np.int8).reshape(K, L)
     ann.parts = [e[3] for e in parsed]
     return ann
+
+
+def _probability(value, source, frame) -> dict:
+    """A keyframe's optional ``probability`` field: link name -> a number in [0, 1]."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or len(value) > L:
+        raise EngineError(f"{source}: keyframe {frame}: 'probability' must map link names to numbers in [0, 1]")
+    out = {}
+    for name, p in value.items():
+        if name not in LINK_INDEX:
+            raise EngineError(f"{source}: keyframe {frame}: 'probability' names an unknown link {name!r}; "
+                              f"links are {list(LINK_NAMES)}")
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise EngineError(f"{source}: keyframe {frame}, link {name}: probability must be a number in "
+                              f"[0, 1], got {p!r}")
+        out[name] = float(p)
+    return out
 
 
 def check_against_video(ann: Annotations, n_frames: int, size, source: str = "annotations") -> None:
@@ -367,6 +393,7 @@ def subset(ann: Annotations, first: int, stop: int) -> Annotations:
     out.frames, out.joints, out.depth = ann.frames[keep].copy(), ann.joints[keep].copy(), ann.depth[keep].copy()
     out.parts = [list(p) for p, k in zip(ann.parts, keep) if k]
     out.proposed = {f: v for f, v in ann.proposed.items() if first <= f < stop}
+    out.probability = {f: dict(v) for f, v in ann.probability.items() if first <= f < stop}
     return out
 
 
@@ -381,6 +408,8 @@ def to_dict(ann: Annotations) -> dict:
         keyframes.append({"frame": int(frame), "parts": list(ann.parts[k]), "joints": joints, "depth": depth})
         if int(frame) in ann.proposed:
             keyframes[-1]["proposed"] = list(ann.proposed[int(frame)])
+        if ann.probability.get(int(frame)):
+            keyframes[-1]["probability"] = {n: round(float(p), 4) for n, p in ann.probability[int(frame)].items()}
     setup = None
     if ann.setup is not None:
         setup = {"frame": int(ann.setup["frame"]),

@@ -75,6 +75,7 @@ def shift_frames(ann: annotations_io.Annotations, offset: int) -> annotations_io
     out = copy.deepcopy(ann)
     out.frames = np.asarray(ann.frames, np.int64) + offset
     out.proposed = {int(f) + offset: v for f, v in ann.proposed.items()}
+    out.probability = {int(f) + offset: v for f, v in ann.probability.items()}
     if out.setup is not None:
         out.setup = dict(out.setup, frame=int(out.setup["frame"]) + offset)
     return out

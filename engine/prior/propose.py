@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import L
+from ..skeleton import J, L
 from .model import PosePrior
 
 MAX_SWEEPS = 3 * L
@@ -124,3 +124,45 @@ def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=No
         joints, *_ = map_lift(x, start, lengths, np.maximum(noise_px, 0.1), prior, flag_weight=0.0)
         flags, prob = propose_flags(prior, link_directions(joints), given)
     return flags, prob
+
+
+def propose_keyframes(joints_2d, given, lengths, click_noise=0.02, prior=None):
+    """Proposed flags of annotated keyframes, as the panel asks for them.
+
+    Parameters
+    ----------
+    joints_2d : array_like of shape (K, J, 2)
+        Every joint marked, pixels.
+    given : array_like of shape (K, L), int
+        Flags the person set (+1 / -1), 0 where the prior is to propose.
+    lengths : array_like of shape (L,)
+    click_noise : float
+        Click noise as a share of the figure's image height
+        (:data:`engine.reconstruct.CLICK_NOISE`).
+    prior : PosePrior or path, optional
+        Default the committed prior; an unreadable one raises :class:`engine.EngineError`
+        naming the file.
+
+    Returns
+    -------
+    flags : ndarray of shape (K, L), int8
+        The given flags where given, the proposed ones elsewhere.
+    probability : ndarray of shape (K, L)
+        Of each proposed flag; 1 where given.
+
+    Examples
+    --------
+    >>> from engine.skeleton import default_limb_lengths
+    >>> x = np.random.default_rng(0).normal(size=(1, 15, 2)) * 40   # doctest: +SKIP
+    >>> flags, p = propose_keyframes(x, np.zeros((1, L)), default_limb_lengths())  # doctest: +SKIP
+    """
+    from .. import EngineError
+    from .model import load
+    x = np.asarray(joints_2d, np.float64)
+    if x.ndim != 3 or x.shape[1:] != (J, 2) or not np.isfinite(x).all():
+        raise EngineError("depth flags are proposed from keyframes with every joint marked")
+    pp = prior if isinstance(prior, PosePrior) else load(prior)
+    given = np.asarray(given, np.int8)
+    noise = np.maximum(float(click_noise) * np.ptp(x[..., 1], axis=1), 0.1)
+    flags, prob = propose_from_clicks(pp, x, lengths, noise, given)
+    return np.where(given != 0, given, flags).astype(np.int8), np.where(given != 0, 1.0, prob)

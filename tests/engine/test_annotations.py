@@ -59,6 +59,18 @@ def test_round_trip_through_a_file(tmp_path):
     assert len(d) == int((ann.depth[0] != 0).sum())   # 0 = not given is not written
 
 
+def test_proposed_flags_and_their_probabilities_round_trip(tmp_path):
+    ann = sample()
+    ann.proposed = {17: ("neck-head", "l_knee-l_ankle")}
+    ann.probability = {17: {"neck-head": 0.97, "l_knee-l_ankle": 0.61}}
+    A.save(ann, tmp_path / "ann.json")
+    back = A.load(tmp_path / "ann.json")
+    assert back.proposed == ann.proposed and back.probability == ann.probability
+    assert A.subset(back, 0, 10).probability == {} and A.subset(back, 10, 20).probability == ann.probability
+    row = json.loads((tmp_path / "ann.json").read_text())["keyframes"][1]
+    assert row["frame"] == 17 and row["probability"] == {"neck-head": 0.97, "l_knee-l_ankle": 0.61}
+
+
 def test_depth_words_map_to_signs():
     d = doc()
     d["keyframes"] = [{"frame": 2, "joints": {"head": [1, 2]},
@@ -118,6 +130,9 @@ def _broken(mutate):
     (lambda d: d["keyframes"][2].update(joints=[1, 2]), "keyframe 40: 'joints' and 'depth' must map"),
     (lambda d: d["keyframes"][2].update(parts=["middle"]), "keyframe 40: parts must be"),
     (lambda d: d["keyframes"][2].update(parts=7), "keyframe 40: parts must be"),
+    (lambda d: d["keyframes"][2].update(probability={"neck-head": 1.5}), "keyframe 40, link neck-head: probability"),
+    (lambda d: d["keyframes"][2].update(probability={"neck-nose": 0.5}), "keyframe 40: 'probability' names an unknown"),
+    (lambda d: d["keyframes"][2].update(probability=[0.5]), "keyframe 40: 'probability' must map link names"),
 ])
 def test_validation_errors_name_file_keyframe_and_joint(mutate, message):
     with pytest.raises(EngineError, match=message):
