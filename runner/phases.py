@@ -49,6 +49,7 @@ class RunState:
     analysis: object = None
     parts: dict = field(default_factory=dict)
     sheet_path: object = None
+    annotations: object = None        # the reconstruction's, in the run's numbering
 
     @property
     def start(self) -> int:
@@ -112,6 +113,7 @@ def run(settings: Settings, progress=None, log: Callable[[str], None] = print,
         ann_local = annotations_phase(state)
         if ann_local is None:
             return outcome
+        state.annotations = ann_local
         arrays = _reconstruct_once(state, ann_local, result_path, progress)
     outcome.paths["result"] = result_path
     if phase in ("render", "all") and settings.render:   # side and top views of the 3D: what one camera cannot show
@@ -480,5 +482,9 @@ def evaluate_phase(state: RunState, result_path) -> dict:
     if "initial_joints_3d" in loaded:
         per_frame["keyframe interpolation only"] = np.nanmean(
             metrics.pa_mpjpe(loaded["initial_joints_3d"], truth["joints_cam"]), axis=1)
+    if state.settings.lift == "map" and state.annotations is not None:   # the old lift beside the new
+        from .lift_compare import taylor_per_frame
+        per_frame.update(state.timed("evaluate", taylor_per_frame, loaded, state.analysis, state.annotations, truth,
+                                     solver=state.settings.solver, fps=state.source.fps))
     outcome.headline.update(headline_metrics(outcome.metrics, per_frame))
     return per_frame

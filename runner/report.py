@@ -294,7 +294,9 @@ def build_report(path, *, title: str, headline: Mapping[str, str],
                          list((im, cap) for cap, im in keyframe_sheets.items())))
     if per_frame_error:
         sections.append(("Error against the truth",
-                         "Per-frame PA-MPJPE (mm); red lines are the annotated keyframes.",
+                         "Per-frame PA-MPJPE (mm); red lines are the annotated keyframes."
+                         + (" The same 2D joints with Taylor's key poses (the old lift) beside the MAP lift's."
+                            if any("Taylor" in k for k in per_frame_error) else ""),
                          [(line_plot(list(per_frame_error.items()), title="PA-MPJPE per frame", ylabel="mm",
                                      marks=annotated_frames), "per-frame error")]))
     if confidence is not None:

@@ -22,6 +22,10 @@ def headline_metrics(m: dict, per_frame: dict) -> dict:
             out[want] = float(m[key])
     if "keyframe interpolation only" in per_frame:
         out["pa_mpjpe_interpolation_mm"] = float(np.nanmean(per_frame["keyframe interpolation only"]))
+    from .lift_compare import TAYLOR_REFINED
+    if TAYLOR_REFINED in per_frame:       # the old lift beside the new one
+        out["pa_mpjpe_taylor_lift_mm"] = float(np.nanmean(per_frame[TAYLOR_REFINED]))
+        out["pa_mpjpe_map_lift_mm"] = float(np.nanmean(per_frame["refined"]))
     return out
 
 
@@ -78,6 +82,9 @@ def write_report(settings: Settings, source, analysis, arrays: dict, outcome: Ou
         headline["PA-MPJPE"] = f"{h['pa_mpjpe_mm']:.1f} mm"
     if "pa_mpjpe_interpolation_mm" in h:
         headline["PA-MPJPE of the keyframe interpolation alone"] = f"{h['pa_mpjpe_interpolation_mm']:.1f} mm"
+    if "pa_mpjpe_taylor_lift_mm" in h:
+        headline["PA-MPJPE per frame, MAP lift (new) / Taylor lift (old)"] = (
+            f"{h['pa_mpjpe_map_lift_mm']:.1f} / {h['pa_mpjpe_taylor_lift_mm']:.1f} mm (same 2D joints)")
     if "mpjpe_mm" in h:
         headline["sequence MPJPE (one scale, pelvis aligned)"] = f"{h['mpjpe_mm']:.1f} mm"
     if "reference_view_error" in h:

@@ -367,6 +367,12 @@ def test_refinement_improves_on_the_keyframe_interpolation(e2e, tmp_path):
     t_interpolated = np.nanmean(metrics.pa_mpjpe(result["initial_joints_3d"], truth["joints_cam"]))
     assert t_refined < 0.97 * t_interpolated, (t_refined, t_interpolated)
     assert refined < t_refined, (refined, t_refined)
+    # The MAP run's report draws Taylor's lift beside its own: the very run just made.
+    shown = json.loads((out / "run.json").read_text())["headline"]
+    assert shown["pa_mpjpe_taylor_lift_mm"] == pytest.approx(t_refined, rel=1e-3)
+    assert shown["pa_mpjpe_map_lift_mm"] == pytest.approx(refined, rel=1e-3)
+    assert "Taylor lift (old)" in (out / "report.html").read_text()
+    assert "pa_mpjpe_taylor_lift_mm" not in json.loads((taylor / "run.json").read_text())["headline"]
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
