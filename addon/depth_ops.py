@@ -19,8 +19,8 @@ from .opsupport import _need_keyframes, current_frame, settings_of
 
 
 def _lengths(s):
-    from ..engine.skeleton import default_limb_lengths
-    return np.array(s.limb_lengths, float) if s.use_custom_lengths else default_limb_lengths()
+    """The person's lengths if given, else None: estimated from the keyframes' clicks."""
+    return np.array(s.limb_lengths, float) if s.use_custom_lengths else None
 
 
 def given_flags(item) -> np.ndarray:
@@ -72,7 +72,12 @@ class KEYPOSE_OT_propose_depth(bpy.types.Operator):
         chosen = [items[k] for k in ready]
         given = np.stack([given_flags(it) for it in chosen])
         try:
-            flags, prob = propose_keyframes(np.stack([joints[k] for k in ready]), given, _lengths(s))
+            lengths = _lengths(s)
+            if lengths is None:         # the person's proportions from every marked keyframe's clicks
+                from ..engine.prior.propose import lengths_from_clicks
+                marked = [tracks.joints_at(s.clip, it.frame) for it in s.keyframes]
+                lengths = lengths_from_clicks(np.stack([m for m in marked if np.isfinite(m).all()]))
+            flags, prob = propose_keyframes(np.stack([joints[k] for k in ready]), given, lengths)
         except Exception as exc:  # a missing or corrupt prior: named, the flags left as they were
             self.report({'ERROR'}, jobs.describe(exc))
             return {'CANCELLED'}

@@ -55,6 +55,25 @@ def _clicks(truth, frames, **kw):
     return ann, x, CLICK_NOISE * np.ptp(x[..., 1], axis=1)
 
 
+def _flag_figures(prior, x, lengths, noise, true_flags, cam) -> dict:
+    """Proposed flags against the truth's: overall, by angle to the image plane, when sure."""
+    from keypose.engine.lift import link_directions
+    from keypose.engine.prior.propose import DOUBTFUL, propose_flags, propose_from_clicks
+    flags, prob = propose_from_clicks(prior, x, lengths, noise)
+    v = cam[:, LINKS[:, 1]] - cam[:, LINKS[:, 0]]
+    angle = np.degrees(np.arcsin(np.abs(v[..., 2]) / np.linalg.norm(v, axis=-1)))
+    right, out = flags == true_flags, angle > 10.0
+    fig = {"proposed flags right, links > 10 deg out of plane": float(right[out].mean()),
+           "proposed flags with p >= 0.9 right, > 10 deg": float(right[out & (prob >= DOUBTFUL)].mean())}
+    for lo, hi in ((10, 20), (20, 45), (45, 90)):
+        fig[f"proposed flags right, {lo}-{hi} deg out of plane"] = float(right[(angle > lo) & (angle <= hi)].mean())
+    exact, _ = propose_flags(prior, link_directions(cam))
+    fig["proposed flags right from the truth's own 3D directions, > 10 deg"] = float((exact == true_flags)[out].mean())
+    fig["proposed flags right, all links"] = float(right.mean())
+    fig["doubtful flags per keyframe (of 14)"] = float((prob < DOUBTFUL).sum(1).mean())
+    return fig
+
+
 def run(scene=None, every: int = 7) -> dict:
     scene = Path(scene or ROOT / "out" / "demo-scene")
     truth = dict(np.load(scene / "truth.npz"))
@@ -74,6 +93,13 @@ def run(scene=None, every: int = 7) -> dict:
     with_prior, _, _, check = map_lift(x, ann.depth, lengths, noise, prior)
     fig["MAP seconds"] = time.perf_counter() - t0
     fig[f"MAP, committed prior {prior.kind} (mm)"] = _pa(with_prior, cam)
+    # The person's proportions from the clicks alone (the whole method has the footage's).
+    from keypose.engine.prior.propose import lengths_from_clicks
+    clicked = lengths_from_clicks(ann.joints)
+    fig["MAP + prior, lengths from the clicks (mm)"] = _pa(map_lift(x, ann.depth, clicked, noise, prior)[0], cam)
+    true_len = np.median(np.linalg.norm(truth["joints_cam"][:, LINKS[:, 1]] - truth["joints_cam"][:, LINKS[:, 0]],
+                                        axis=-1), axis=0)
+    fig["MAP + prior, the truth's lengths (mm)"] = _pa(map_lift(x, ann.depth, true_len, noise, prior)[0], cam)
     fig["flags the prior contradicts (check this)"] = len(check)
     for path in sorted(CANDIDATES.glob("pose_prior_*.npz")):
         other = model.load(path)
@@ -104,19 +130,25 @@ def run(scene=None, every: int = 7) -> dict:
     dz = cam[:, LINKS[:, 1], 2] - cam[:, LINKS[:, 0], 2]
     length3 = np.linalg.norm(cam[:, LINKS[:, 1]] - cam[:, LINKS[:, 0]], axis=-1)
     out = np.abs(dz) > OUT_OF_PLANE * length3
-    from keypose.engine.prior.propose import DOUBTFUL, propose_from_clicks
-    flags, prob = propose_from_clicks(prior, x, lengths, noise)
-    fig["proposed flags right, links > 10 deg out of plane"] = float((flags == ann.depth)[out].mean())
-    fig["proposed flags right, all links"] = float((flags == ann.depth).mean())
-    fig["doubtful flags per keyframe (of 14)"] = float((prob < DOUBTFUL).sum(1).mean())
+    fig.update(_flag_figures(prior, x, clicked, noise, ann.depth, cam))
     dann, dx, dnoise = _clicks(truth, frames, sigma_px=2.0, flags="doubtful", prior=prior)
     fig["flags wrong after setting only the doubtful, > 10 deg"] = int((dann.depth != ann.depth)[out].sum())
     fig["MAP, only doubtful flags set (mm)"] = _pa(map_lift(dx, dann.depth, lengths, dnoise, prior)[0], cam)
+    fig["MAP, lengths from the clicks: all flags / only doubtful set (mm)"] = (
+        f"{fig['MAP + prior, lengths from the clicks (mm)']:.1f} / "
+        f"{_pa(map_lift(dx, dann.depth, lengths_from_clicks(dann.joints), dnoise, prior)[0], cam):.1f}")
+    # What no lift can beat: the truth's depths on the clicked x, y, for each annotator.
+    for label, kw in (("4 px", dict(sigma_px=4.0)), ("4 px + 2% bias", dict(sigma_px=4.0, bias=0.02))):
+        _, fx, _ = _clicks(truth, frames, **kw)
+        fig[f"floor at {label}: truth depths, clicked x, y (mm)"] = _pa(
+            np.concatenate([fx / s, (cam[..., 2:] - cam[:, 8:9, 2:])], axis=-1), cam)
 
     # Harder annotator.
     hann, hx, hnoise = _clicks(truth, frames, sigma_px=4.0, bias=0.02)
     fig["4 px + 2% bias: Bayesian Taylor (mm)"] = _pa(lift(hx, hann.depth, lengths, noise_px=hnoise)[0], cam)
     fig["4 px + 2% bias: MAP with prior (mm)"] = _pa(map_lift(hx, hann.depth, lengths, hnoise, prior)[0], cam)
+    fig["4 px + 2% bias: MAP with prior, lengths from the clicks (mm)"] = _pa(
+        map_lift(hx, hann.depth, lengths_from_clicks(hann.joints), hnoise, prior)[0], cam)
     return fig
 
 

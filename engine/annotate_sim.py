@@ -159,19 +159,22 @@ def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=No
                 else np.ptp(pts[..., 1], axis=1))
         marked = marked + joint_bias(seed, bias)[None] * tall[:, None, None]
     true_flags = depth_flags(np.asarray(truth["joints_cam"], np.float64)[frames])
-    proposed = {}
+    proposed, probability = {}, {}
     if flags == "doubtful" and frames.size:
         from .prior import model, propose
-        from .skeleton import LINK_NAMES, default_limb_lengths
+        from .skeleton import LINK_NAMES
         pp = prior if isinstance(prior, model.PosePrior) else model.load(prior)
         noise_k = 0.02 * np.ptp(marked[..., 1], axis=1)
-        guess, prob = propose.propose_from_clicks(pp, marked, default_limb_lengths(), noise_k)
+        lengths = propose.lengths_from_clicks(marked)      # what the panel's proposals use
+        guess, prob = propose.propose_from_clicks(pp, marked, lengths, noise_k)
         doubtful = prob < propose.DOUBTFUL
         set_now = np.where(doubtful, true_flags, 0)
-        guess, _ = propose.propose_from_clicks(pp, marked, default_limb_lengths(), noise_k, set_now)
+        guess, _ = propose.propose_from_clicks(pp, marked, lengths, noise_k, set_now)
         true_flags = np.where(doubtful, true_flags, guess).astype(np.int8)
         proposed = {int(f): tuple(LINK_NAMES[i] for i in np.flatnonzero(~doubtful[k]))
                     for k, f in enumerate(frames)}
+        probability = {int(f): {LINK_NAMES[i]: float(prob[k, i]) for i in np.flatnonzero(~doubtful[k])}
+                       for k, f in enumerate(frames)}
     elif flags != "all":
         raise EngineError(f"flags must be 'all' or 'doubtful', got {flags!r}")
     flags = true_flags
@@ -188,6 +191,7 @@ def simulate(truth: dict, frames, sigma_px: float = 2.0, seed: int = 0, parts=No
     for k, f in enumerate(frames):
         ann.set_keyframe(int(f), marked[k], flags[k], rows[k])
     ann.proposed = proposed
+    ann.probability = probability if proposed else {}
     if setup_frame is not None:
         ann.setup = setup_marks(truth, setup_frame, sigma_px=sigma_px, seed=seed)
     return ann

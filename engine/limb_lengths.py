@@ -129,7 +129,7 @@ def _noise_px(x, conf, ok) -> float:
     return max(noise_level(x, np.where(ok, conf, 0.0), height_px), JOINT_CENTRE * height_px)
 
 
-def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None):
+def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None, jumps=True):
     """Relative limb lengths from 2D joints over a sequence, blended with the table.
 
     Parameters
@@ -144,6 +144,9 @@ def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None)
         Prior lengths; default :func:`engine.skeleton.default_limb_lengths`.
     noise_px : float, optional
         2D noise (pixels, per coordinate); default estimated from the joints' jitter.
+    jumps : bool
+        Leave out 2D jumps (:func:`engine.refine.detect_jumps`); False for frames that are not a
+        sequence (keyframes far apart, clicked by a person).
 
     Returns
     -------
@@ -179,7 +182,8 @@ def estimate_from_2d(joints_2d, confidence, fps=None, table=None, noise_px=None)
         raise EngineError("no frame has a link with both ends in 2D: limb lengths cannot be estimated")
     sigma = float(_noise_px(x, conf, ok) if noise_px is None else noise_px)
     # Gross 2D errors (section 7's jumps) would read as long links: leave those joints out.
-    ok &= ~detect_jumps(x, np.where(ok, conf, 0.0), fps, sigma)
+    if jumps:
+        ok &= ~detect_jumps(x, np.where(ok, conf, 0.0), fps, sigma)
     both = ok[:, LINKS[:, 0]] & ok[:, LINKS[:, 1]]
     if not both.any():
         raise EngineError("no frame has a link with both ends in 2D: limb lengths cannot be estimated")

@@ -126,7 +126,39 @@ def propose_from_clicks(prior: PosePrior, joints_2d, lengths, noise_px, given=No
     return flags, prob
 
 
-def propose_keyframes(joints_2d, given, lengths, click_noise=0.02, prior=None):
+def lengths_from_clicks(joints_2d, table=None, click_noise=0.02):
+    """The person's limb lengths from the keyframes' clicks alone (before any transfer).
+
+    :func:`engine.limb_lengths.estimate_from_2d` with the keyframes as independent frames (a
+    rate of 1 frame a second: no smoothing or scale window spans two keyframes; no jump
+    detection between them); with few keyframes its blend leans on the table.  The anthropometric table is not the person: a
+    rendered character's arms 12-15% shorter relative to the legs turn into arms tilted
+    out of the image plane (BENCHMARKS.md, issue 12, "Where the error comes from").
+
+    Parameters
+    ----------
+    joints_2d : ndarray of shape (K, J, 2)
+        Clicks, pixels; NaN where not marked.
+    table : ndarray of shape (L,), optional
+        Lengths to blend with (default the anthropometric table).
+    click_noise : float
+        Click noise as a share of the figure's image height
+        (:data:`engine.reconstruct.CLICK_NOISE`); keyframes far apart have no jitter to
+        measure it by.
+
+    Returns
+    -------
+    lengths : ndarray of shape (L,)
+        In the table's units, left = right.
+    """
+    from ..limb_lengths import estimate_from_2d
+    x = np.asarray(joints_2d, np.float64)
+    figure = np.nanmedian(np.nanmax(x[..., 1], axis=1) - np.nanmin(x[..., 1], axis=1))
+    return estimate_from_2d(x, np.isfinite(x).all(-1).astype(np.float64), fps=1.0, table=table,
+                            noise_px=max(float(click_noise) * float(figure), 0.1), jumps=False)[0]
+
+
+def propose_keyframes(joints_2d, given, lengths=None, click_noise=0.02, prior=None):
     """Proposed flags of annotated keyframes, as the panel asks for them.
 
     Parameters
@@ -135,7 +167,8 @@ def propose_keyframes(joints_2d, given, lengths, click_noise=0.02, prior=None):
         Every joint marked, pixels.
     given : array_like of shape (K, L), int
         Flags the person set (+1 / -1), 0 where the prior is to propose.
-    lengths : array_like of shape (L,)
+    lengths : array_like of shape (L,), optional
+        The person's; default estimated from these clicks (:func:`lengths_from_clicks`).
     click_noise : float
         Click noise as a share of the figure's image height
         (:data:`engine.reconstruct.CLICK_NOISE`).
@@ -164,5 +197,6 @@ def propose_keyframes(joints_2d, given, lengths, click_noise=0.02, prior=None):
     pp = prior if isinstance(prior, PosePrior) else load(prior)
     given = np.asarray(given, np.int8)
     noise = np.maximum(float(click_noise) * np.ptp(x[..., 1], axis=1), 0.1)
+    lengths = lengths_from_clicks(x) if lengths is None else lengths
     flags, prob = propose_from_clicks(pp, x, lengths, noise, given)
     return np.where(given != 0, given, flags).astype(np.int8), np.where(given != 0, 1.0, prob)

@@ -178,12 +178,15 @@ def test_doubtful_mode_sets_only_doubtful_flags_and_records_the_proposed(truth, 
     ann = S.simulate(truth, frames, seed=1, flags="doubtful")
     np.testing.assert_array_equal(ann.joints, full.joints)
     noise = 0.02 * np.ptp(ann.joints[..., 1], axis=1)
-    _, prob = propose.propose_from_clicks(model.load(), ann.joints, default_limb_lengths(), noise)
+    lengths = propose.lengths_from_clicks(ann.joints)          # the proposals' own lengths
+    _, prob = propose.propose_from_clicks(model.load(), ann.joints, lengths, noise)
     for k, f in enumerate(ann.frames):
         names = set(ann.proposed[int(f)])
         doubtful = prob[k] < propose.DOUBTFUL
         assert names == {n for i, n in enumerate(LINK_INDEX) if not doubtful[i]}
         assert (ann.depth[k][doubtful] == full.depth[k][doubtful]).all()   # the person's own
+        assert set(ann.probability[int(f)]) == names                       # with their probability
+        assert all(ann.probability[int(f)][n] >= propose.DOUBTFUL for n in names)
     A.save(ann, tmp_path / "a.json")
     back = A.load(tmp_path / "a.json")
     assert back.proposed == ann.proposed
