@@ -46,3 +46,30 @@ def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver
     if "initial_joints_3d" in old:
         out[TAYLOR_INTERPOLATION] = np.nanmean(metrics.pa_mpjpe(old["initial_joints_3d"], cam), axis=1)
     return out
+
+
+def cached_taylor_per_frame(cache_path, result_path, result: dict, analysis, annotations, truth: dict, *,
+                            solver: str, fps: float) -> dict:
+    """:func:`taylor_per_frame`, kept in ``cache_path`` (npz) keyed by the result file's and the
+    truth's bytes, so that an unchanged re-run does not reconstruct again."""
+    import hashlib
+    import io
+    from pathlib import Path
+    from ..engine.fileio import atomic_write_bytes
+    h = hashlib.sha1(Path(result_path).read_bytes())
+    h.update(np.ascontiguousarray(truth["joints_cam"], np.float64).tobytes())
+    h.update(f"{solver} {fps}".encode())
+    key = h.hexdigest()
+    cache_path = Path(cache_path)
+    try:
+        with np.load(cache_path, allow_pickle=False) as old:
+            if str(old["key"]) == key:
+                return {name: old[f"s{i}"] for i, name in enumerate(old["names"])}
+    except (OSError, KeyError, ValueError):
+        pass                                  # no cache yet, or an unreadable one: recompute
+    out = taylor_per_frame(result, analysis, annotations, truth, solver=solver, fps=fps)
+    buf = io.BytesIO()
+    np.savez(buf, key=np.array(key), names=np.array(list(out)), **{f"s{i}": v for i, v in enumerate(out.values())})
+    cache_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(cache_path, buf.getvalue())
+    return out

@@ -483,8 +483,9 @@ def evaluate_phase(state: RunState, result_path) -> dict:
         per_frame["keyframe interpolation only"] = np.nanmean(
             metrics.pa_mpjpe(loaded["initial_joints_3d"], truth["joints_cam"]), axis=1)
     if state.settings.lift == "map" and state.annotations is not None:   # the old lift beside the new
-        from .lift_compare import taylor_per_frame
-        per_frame.update(state.timed("evaluate", taylor_per_frame, loaded, state.analysis, state.annotations, truth,
+        from .lift_compare import cached_taylor_per_frame
+        per_frame.update(state.timed("evaluate", cached_taylor_per_frame, state.settings.out / "cache" / "lift_compare.npz",
+                                     result_path, loaded, state.analysis, state.annotations, truth,
                                      solver=state.settings.solver, fps=state.source.fps))
     outcome.headline.update(headline_metrics(outcome.metrics, per_frame))
     return per_frame

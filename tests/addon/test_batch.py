@@ -373,6 +373,7 @@ def test_refinement_improves_on_the_keyframe_interpolation(e2e, tmp_path):
     assert shown["pa_mpjpe_map_lift_mm"] == pytest.approx(refined, rel=1e-3)
     assert "Taylor lift (old)" in (out / "report.html").read_text()
     assert "pa_mpjpe_taylor_lift_mm" not in json.loads((taylor / "run.json").read_text())["headline"]
+    assert (out / "cache" / "lift_compare.npz").exists()         # an unchanged re-run reuses it
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
