@@ -73,3 +73,20 @@ def cached_taylor_per_frame(cache_path, result_path, result: dict, analysis, ann
     cache_path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(cache_path, buf.getvalue())
     return out
+
+
+def plot_groups(per_frame: dict) -> list:
+    """The report's per-frame plots: ``[(title, [(label, (N,)), ...]), ...]``.
+
+    With the old lift's series: one plot of the refined result and one of the keyframe
+    interpolation, each the MAP lift (new) beside Taylor's (old); otherwise one plot of all.
+    """
+    if TAYLOR_REFINED not in per_frame:
+        return [("PA-MPJPE per frame", list(per_frame.items()))]
+    groups = [("PA-MPJPE per frame, refined",
+               [("MAP lift (new)", per_frame.get("refined")), ("Taylor lift (old)", per_frame[TAYLOR_REFINED])])]
+    if TAYLOR_INTERPOLATION in per_frame and "keyframe interpolation only" in per_frame:
+        groups.append(("PA-MPJPE per frame, keyframe interpolation only",
+                       [("MAP lift (new)", per_frame["keyframe interpolation only"]),
+                        ("Taylor lift (old)", per_frame[TAYLOR_INTERPOLATION])]))
+    return [(t, [(k, v) for k, v in series if v is not None]) for t, series in groups]

@@ -244,6 +244,11 @@ def render_html(*, title: str, headline: Mapping[str, str], sections: Sequence[t
     return "".join(parts)
 
 
+def _common_ylim(per_frame: Mapping[str, np.ndarray]) -> tuple:
+    finite = np.concatenate([np.asarray(v, float)[np.isfinite(v)] for v in per_frame.values()] or [np.zeros(1)])
+    return (min(0.0, float(finite.min())), float(finite.max()) if finite.size else 1.0)
+
+
 def build_report(path, *, title: str, headline: Mapping[str, str],
                  matrices: Optional[Mapping[str, object]] = None,
                  occurrence: Optional[Mapping[str, object]] = None,
@@ -293,12 +298,15 @@ def build_report(path, *, title: str, headline: Mapping[str, str],
         sections.append(("Keyframes", "The keyframes annotated (paper Fig. 4).",
                          list((im, cap) for cap, im in keyframe_sheets.items())))
     if per_frame_error:
+        from .lift_compare import plot_groups      # the old lift beside the new, when both ran
+        groups = plot_groups(per_frame_error)
+        ylim = _common_ylim(per_frame_error) if len(groups) > 1 else None
         sections.append(("Error against the truth",
                          "Per-frame PA-MPJPE (mm); red lines are the annotated keyframes."
-                         + (" The same 2D joints with Taylor's key poses (the old lift) beside the MAP lift's."
-                            if any("Taylor" in k for k in per_frame_error) else ""),
-                         [(line_plot(list(per_frame_error.items()), title="PA-MPJPE per frame", ylabel="mm",
-                                     marks=annotated_frames), "per-frame error")]))
+                         + (" The same 2D joints with Taylor's key poses (the old lift) beside the MAP lift's, "
+                            "on one scale." if len(groups) > 1 else ""),
+                         [(line_plot(series, title=title, ylabel="mm", marks=annotated_frames, ylim=ylim), title)
+                          for title, series in groups]))
     if confidence is not None:
         # Missing joints count as 0: the mean says how much of the body the frame has.
         mean = np.nan_to_num(np.asarray(confidence, float), nan=0.0).mean(axis=1)

@@ -310,10 +310,10 @@ def test_batch_report_loads_its_images_in_chromium(e2e, tmp_path):
     body = dom.stdout[dom.stdout.find("<body"):][:300]
     assert 'data-images="loaded"' in body, body
     total = int(body.split('data-images-total="')[1].split('"')[0])
-    # Two matrices, two occurrence graphs, the keyframe sheet, the error plot, two
-    # confidence pictures, the verification sheet, the side/top check views and the path on
-    # the ground.
-    assert total == 11, body
+    # Two matrices, two occurrence graphs, the keyframe sheet, the error plots (refined and
+    # interpolation, each the MAP lift beside Taylor's), two confidence pictures, the
+    # verification sheet, the side/top check views and the path on the ground.
+    assert total == 12, body
 
 
 def _pa(e2e):

@@ -25,3 +25,13 @@ def test_an_unchanged_result_reuses_the_taylor_series(tmp_path, monkeypatch):
     assert len(calls) == 2 and c[lift_compare.TAYLOR_REFINED][0] == 2.0
     lift_compare.cached_taylor_per_frame(*args, solver="paper", fps=30.0)   # another solver too
     assert len(calls) == 3
+
+
+def test_the_plots_put_each_new_series_beside_its_old_one():
+    err = {"refined": np.ones(5), "keyframe interpolation only": np.full(5, 2.0),
+           lift_compare.TAYLOR_REFINED: np.full(5, 3.0), lift_compare.TAYLOR_INTERPOLATION: np.full(5, 4.0)}
+    groups = lift_compare.plot_groups(err)
+    assert [[float(v[0]) for _, v in series] for _, series in groups] == [[1.0, 3.0], [2.0, 4.0]]
+    assert all(label in ("MAP lift (new)", "Taylor lift (old)") for _, s in groups for label, _ in s)
+    only = {"refined": np.ones(5)}
+    assert lift_compare.plot_groups(only) == [("PA-MPJPE per frame", list(only.items()))]
