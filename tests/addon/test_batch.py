@@ -310,10 +310,10 @@ def test_batch_report_loads_its_images_in_chromium(e2e, tmp_path):
     body = dom.stdout[dom.stdout.find("<body"):][:300]
     assert 'data-images="loaded"' in body, body
     total = int(body.split('data-images-total="')[1].split('"')[0])
-    # Two matrices, two occurrence graphs, the keyframe sheet, the error plot, two
-    # confidence pictures, the verification sheet, the side/top check views and the path on
-    # the ground.
-    assert total == 11, body
+    # Two matrices, two occurrence graphs, the keyframe sheet, the error plots (refined and
+    # interpolation, each the MAP lift beside Taylor's), two confidence pictures, the
+    # verification sheet, the side/top check views and the path on the ground.
+    assert total == 12, body
 
 
 def _pa(e2e):
@@ -367,6 +367,13 @@ def test_refinement_improves_on_the_keyframe_interpolation(e2e, tmp_path):
     t_interpolated = np.nanmean(metrics.pa_mpjpe(result["initial_joints_3d"], truth["joints_cam"]))
     assert t_refined < 0.97 * t_interpolated, (t_refined, t_interpolated)
     assert refined < t_refined, (refined, t_refined)
+    # The MAP run's report draws Taylor's lift beside its own: the very run just made.
+    shown = json.loads((out / "run.json").read_text())["headline"]
+    assert shown["pa_mpjpe_taylor_lift_mm"] == pytest.approx(t_refined, rel=1e-3)
+    assert shown["pa_mpjpe_map_lift_mm"] == pytest.approx(refined, rel=1e-3)
+    assert "Taylor lift (old)" in (out / "report.html").read_text()
+    assert "pa_mpjpe_taylor_lift_mm" not in json.loads((taylor / "run.json").read_text())["headline"]
+    assert (out / "cache" / "lift_compare.npz").exists()         # an unchanged re-run reuses it
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's target, measured out of reach of this method: the 2D "
