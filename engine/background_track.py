@@ -16,6 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .align_ic import Template
 from .progress import report
 
 MAX_WIDTH = 640
@@ -36,6 +37,8 @@ MIN_CORRELATION = 0.6
 """Intensity alignment below this correlation is not trusted (the frame is flagged)."""
 REANCHOR_CORRELATION = 0.85
 """Intensity alignment below this correlation moves the anchor on."""
+REANCHOR_OVERLAP = 0.6
+"""The anchor moves on when fewer than this share of its textured pixels are in view."""
 MAX_CORNERS = 300
 MAX_SURPRISE = 0.02
 """Largest departure from the constant-velocity prediction of the background's motion, share of
@@ -77,12 +80,19 @@ def _scaled(H, s):
     return S @ H @ np.linalg.inv(S)
 
 
+ECC_MODE = "ic"
+ECC_POOR_TRACKS = 60
+ECC_ITERATIONS = 20
+ECC_EPS = 1e-4
+ECC_BLUR = 5
+
+
 def _ecc(template, image, mask, H0):
     """Refine ``H0`` (template -> image) by ECC; (H, correlation) or (None, 0)."""
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 1e-4)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ECC_ITERATIONS, ECC_EPS)
     warp = (np.asarray(H0) / H0[2, 2]).astype(np.float32)
     try:
-        rho, warp = cv2.findTransformECC(template, image, warp, cv2.MOTION_HOMOGRAPHY, crit, mask, 5)
+        rho, warp = cv2.findTransformECC(template, image, warp, cv2.MOTION_HOMOGRAPHY, crit, mask, ECC_BLUR)
     except cv2.error:
         return None, 0.0
     if not np.all(np.isfinite(warp)):
@@ -95,12 +105,15 @@ class _Anchor:
 
     def __init__(self, index, H0, gray, small, mask, small_mask):
         self.index, self.H0, self.gray, self.small, self.small_mask = index, H0, gray, small, small_mask
+        self.template = Template(small, small_mask) if ECC_MODE == "ic" else None
         pts = cv2.goodFeaturesToTrack(gray, maxCorners=MAX_CORNERS, qualityLevel=0.01,
                                       minDistance=7, mask=mask, blockSize=7)
         self.pts = np.zeros((0, 2), np.float32) if pts is None else pts[:, 0]
         self.cur = self.pts.copy()          # where the corners are in the last measured frame
         self.alive = np.ones(len(self.pts), bool)
         self.H_last = np.eye(3)             # anchor -> last measured frame
+        self.H_before = None                # anchor -> the frame before it, when measured
+        self.last_frame = index
 
 
 def _track(anchor, prev_gray, gray, mask):
@@ -141,9 +154,14 @@ def _from_corners(anchor):
     return H
 
 
-def _from_intensity(anchor, small, small_mask, s):
+def _from_intensity(anchor, small, small_mask, s, i):
     """ECC of the anchor onto this frame at the ECC width; (H at working width, rho)."""
     init = _scaled(anchor.H_last, s)
+    if anchor.template is not None:
+        if anchor.H_before is not None and anchor.last_frame == i - 1:   # constant velocity: thin lines have a narrow basin
+            init = _scaled(anchor.H_last @ np.linalg.solve(anchor.H_before, anchor.H_last), s)
+        H, rho = anchor.template.align(small, small_mask, init)
+        return (None, rho) if H is None else (_scaled(H, 1.0 / s), rho)
     carried = cv2.warpPerspective(anchor.small_mask, init, small.shape[::-1], flags=cv2.INTER_NEAREST)
     H, rho = _ecc(anchor.small, small, cv2.bitwise_and(small_mask, carried), init)
     return (None, rho) if H is None else (_scaled(H, 1.0 / s), rho)
@@ -210,7 +228,11 @@ def measure_homographies(source, boxes, progress=None):
             anchor.H_last = corners
         # Corners alone slide along the lines of a flat court (aperture): the intensity
         # alignment, started from them, has the last word.
-        H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc)
+        if ECC_MODE == "never" or (ECC_MODE == "poor" and corners is not None
+                                    and anchor.alive.sum() >= ECC_POOR_TRACKS):
+            H_ai, rho = None, 0.0
+        else:
+            H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc, i)
         if H_ai is None or rho < MIN_CORRELATION or _shift(H_ai, last, gray.shape) > step:
             H_ai, rho = corners, 1.0
         anchor.H_last = last
@@ -228,9 +250,16 @@ def measure_homographies(source, boxes, progress=None):
                 continue
         H[i], ok[i] = H0i, True
         placed = (placed + [(i, H0i)])[-2:]
-        anchor.H_last, prev_gray = H_ai, gray
-        if anchor.alive.sum() < max(MIN_TRACKS, REANCHOR_SHARE * len(anchor.pts)) or \
-                rho < REANCHOR_CORRELATION:
+        anchor.H_before = anchor.H_last if anchor.last_frame == i - 1 else None
+        anchor.H_last, anchor.last_frame, prev_gray = H_ai, i, gray
+        if anchor.template is not None:
+            # the intensity alignment carries on without corners: a new anchor only when it
+            # weakens or the anchor's pixels leave the view (each new anchor adds drift)
+            renew = rho < REANCHOR_CORRELATION or anchor.template.overlap < REANCHOR_OVERLAP
+        else:
+            renew = anchor.alive.sum() < max(MIN_TRACKS, REANCHOR_SHARE * len(anchor.pts)) or \
+                rho < REANCHOR_CORRELATION
+        if renew:
             anchor = _Anchor(i, H[i].copy(), gray, small, mask, small_mask)
     report(progress, n, n, label)
     if scale != 1.0:
