@@ -27,7 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-MAX_POINTS = 40000
+MAX_POINTS = 6000
 """Most template pixels used (the strongest gradients): the cost of an iteration grows with them."""
 GRADIENT_SHARE = 0.25
 """Pixels kept: those with a gradient above this share of the 99th percentile's."""
