@@ -42,6 +42,7 @@ from bench.reconstruct import keyframe_sets  # noqa: E402
 from keypose.engine import annotate_sim, metrics  # noqa: E402
 from keypose.engine import camera_motion as cm  # noqa: E402
 from keypose.engine.contact import FEET  # noqa: E402
+from keypose.engine.contact_refine import refine_with_contact  # noqa: E402
 from keypose.engine.frames import open_frames  # noqa: E402
 from keypose.engine.geometry import umeyama  # noqa: E402
 from keypose.engine.ground import metres_per_unit, world_arrays  # noqa: E402
@@ -165,10 +166,18 @@ def run(scene=None) -> dict:
             c = world["contact"]
             figs["contact_precision"] = float((c & contact_true).sum() / max(1, c.sum()))
             figs["contact_recall"] = float((c & contact_true).sum() / max(1, contact_true.sum()))
+    # contact inside the refinement: the legs move too (engine.contact_refine)
+    t0 = time.perf_counter()
+    res_c = refine_with_contact(res, est, fps, height_m)
+    figs["refined_contact_refine_s"] = time.perf_counter() - t0
+    world = world_arrays(res_c, est, fps, height_m, use_contact=True)
+    world["ankle_height"] = 0.039 * height_m
+    figs.update(world_figures("refined_contact", world, truth, contact_true))
     cam = truth["joints_cam"]
-    figs["pa_mpjpe_mm"] = float(np.nanmean(metrics.pa_mpjpe(res["joints_3d"], cam)))
-    g = metrics.global_scale(res["joints_3d"], cam)
-    figs["seq_mpjpe_mm"] = float(np.nanmean(metrics.mpjpe_scaled(res["joints_3d"], cam, g)))
+    for tag, r in (("", res), ("refined_contact_", res_c)):
+        figs[f"{tag}pa_mpjpe_mm"] = float(np.nanmean(metrics.pa_mpjpe(r["joints_3d"], cam)))
+        g = metrics.global_scale(r["joints_3d"], cam)
+        figs[f"{tag}seq_mpjpe_mm"] = float(np.nanmean(metrics.mpjpe_scaled(r["joints_3d"], cam, g)))
     return figs
 
 

@@ -218,7 +218,8 @@ def measure_homographies(source, boxes, progress=None):
             ok[i] = True
             anchor, prev_gray = _Anchor(i, np.eye(3), gray, small, mask, small_mask), gray
             continue
-        _track(anchor, prev_gray, gray, mask)
+        if anchor.template is None or anchor.alive.sum() >= MIN_TRACKS:
+            _track(anchor, prev_gray, gray, mask)   # too few corners left to give a homography
         corners = _from_corners(anchor)
         step = MAX_STEP * gray.shape[1]
         if corners is not None and _shift(corners, anchor.H_last, gray.shape) > step:

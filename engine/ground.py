@@ -192,7 +192,9 @@ def solve_root(a, b, Z0, R, focal_px, contact, normal, fps, iterations=8):
         if not len(pts):
             add([(3 * n, 1.0)], float(np.median(world_points(Z0, a, b)[:, list(FEET)] @ nrm)))
         A, y = build()
-        x = spsolve((A.T @ A).tocsc(), A.T @ y)
+        # frame-major unknowns: banded but for h's row; the natural order keeps the band
+        # (the default column ordering took seconds on 1800 frames)
+        x = spsolve((A.T @ A).tocsc(), A.T @ y, permc_spec="NATURAL")
         T, h = x[:3 * n].reshape(n, 3), float(x[3 * n])
         _, low = penetration_residual(T[:, None] + feet, nrm, h - 0.002)
         if not len(low) or below[low[:, 0], low[:, 1]].all():
