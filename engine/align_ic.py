@@ -35,6 +35,9 @@ BLUR = 5
 """Gaussian blur (pixels) of template and image, as ECC's ``gaussFiltSize``."""
 SHAPE_SIGMA = 3e-3
 """Prior on shear and aspect change of the alignment (normalised units, ~1 px at the edge)."""
+SHAPE_PRIOR = "start"
+"""Centre of the shape prior: "start" (the initial guess, a prediction from the frames before:
+a pan of theta has an aspect change of theta^2 / 2, the focal length's signature) or "zero"."""
 ITERATIONS = 12
 EPS = 0.01
 REL_TOL = 2e-3
@@ -128,6 +131,7 @@ class Template:
         # variance over its pixels (a correlation drop of about 0.005).
         w2 = 0.01 * self.n * float(np.var(self.t)) / SHAPE_SIGMA ** 2
         lam, best, system, rho = 0.0, None, None, 0.0
+        self._shape0 = _shape(Nn @ H @ Ni) if SHAPE_PRIOR == "start" else np.zeros(2)
         for _ in range(iterations):
             ev = self._evaluate(img, gx_img, gy_img, mask, H, Nn, Ni)
             if ev is not None:
@@ -192,9 +196,13 @@ class Template:
         gxt = gain * (ix * (H[0, 0] - px * H[2, 0]) + iy * (H[1, 0] - py * H[2, 0])) / wq
         gyt = gain * (ix * (H[0, 1] - px * H[2, 1]) + iy * (H[1, 1] - py * H[2, 1])) / wq
         sd = (gxt / self.s)[:, None] * self.dx[ok] + (gyt / self.s)[:, None] * self.dy[ok]
-        A = (Nn @ H @ Ni)[:2, :2]
-        A = A / (Nn @ H @ Ni)[2, 2]
-        return err, sd, np.array([A[0, 0] - A[1, 1], A[0, 1] + A[1, 0]]), rho
+        return err, sd, _shape(Nn @ H @ Ni) - self._shape0, rho
+
+
+def _shape(Hn):
+    """Aspect change and shear of a homography in normalised coordinates."""
+    A = Hn[:2, :2] / Hn[2, 2]
+    return np.array([A[0, 0] - A[1, 1], A[0, 1] + A[1, 0]])
 
 
 def prepare(image):
