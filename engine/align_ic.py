@@ -16,7 +16,7 @@ Examples
 >>> rng = np.random.default_rng(0)
 >>> img = cv2.GaussianBlur((rng.random((120, 160)) * 255).astype(np.float32), (0, 0), 2)
 >>> shift = np.array([[1, 0, 1.5], [0, 1, -0.75], [0, 0, 1.0]])
->>> moved = cv2.warpPerspective(img, shift, (160, 120), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+>>> moved = cv2.warpPerspective(img, shift, (160, 120), flags=cv2.INTER_LINEAR)
 >>> tpl = Template(img, np.full(img.shape, 255, np.uint8))
 >>> H, rho = tpl.align(moved, None, np.eye(3))
 >>> bool(np.allclose(H[:2, 2], [1.5, -0.75], atol=0.05)), rho > 0.99

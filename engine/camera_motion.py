@@ -50,10 +50,12 @@ DEFAULT_FOV_DEG = 30.0
 """Horizontal field of view assumed when the focal length cannot be self-calibrated and none
 is given: a typical broadcast framing; only the depth range of the world placement depends on
 it (the person's sideways position does not)."""
-SELF_CALIBRATE_TURN = 0.4
-"""Least turn, as the image centre's largest move in image widths, for self-calibrating ``f_0``:
-with about 1 px of error in the measured homographies a pan of 0.25 widths (5.5 degrees)
-left f_0 30% off (BENCHMARKS.md, "Grounded motion")."""
+SELF_CALIBRATE_TURN = 0.02
+"""Least turn, as the image centre's largest move in image widths, for self-calibrating ``f_0``
+(below it the camera is as good as static); above it :func:`self_calibrate`'s own test of a
+distinct minimum decides.  The focal length's signature grows with the square of the turn, so
+it needs homographies accurate to a small fraction of a pixel (:mod:`engine.align_ic`;
+BENCHMARKS.md, "Grounded motion", for f_0's error against the turn)."""
 
 
 @dataclass

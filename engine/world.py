@@ -13,7 +13,7 @@ from .progress import scaled
 
 
 def world_stage(source, boxes, result, fps, height_m=DEFAULT_HEIGHT_M, focal_px=None,
-                cache=None, progress=None):
+                cache=None, progress=None, contact_refine=False, extra_terms=()):
     """World-frame arrays for a reconstruction, and notes for the person.
 
     Parameters
@@ -31,6 +31,13 @@ def world_stage(source, boxes, result, fps, height_m=DEFAULT_HEIGHT_M, focal_px=
     cache : path, optional
         Camera motion cache (``.npz``).
     progress : callable, optional
+    contact_refine : bool
+        Refine the poses again with the feet held by the ground
+        (:func:`engine.contact_refine.refine_with_contact`): the legs move too, not only the
+        pelvis; ``arrays`` then also holds the refined ``joints_3d``, ``scale``, ``root``,
+        ``link_quats`` and ``outlier``.
+    extra_terms : sequence of Term
+        With ``contact_refine``: the blocks the first refinement had (the pose prior).
 
     Returns
     -------
@@ -57,7 +64,15 @@ def world_stage(source, boxes, result, fps, height_m=DEFAULT_HEIGHT_M, focal_px=
     if not camera.model_ok:
         notes.append("world-frame arrays not written: the result stays in the camera frame")
         return {}, notes
+    refined = {}
+    if contact_refine:
+        from .contact_refine import refine_with_contact
+        new = refine_with_contact(result, camera, fps, height_m, extra_terms=extra_terms,
+                                  progress=scaled(progress, 0.95, 1.0, len(source)))
+        refined = {key: new[key] for key in ("joints_3d", "scale", "root", "link_quats", "outlier")}
+        result = new
     arrays = world_arrays(result, camera, fps, height_m)
+    arrays.update(refined)
     n_contact = arrays["contact"].any(axis=1).mean()
     notes.append(f"world placement: a foot on the ground on {100 * n_contact:.0f}% of frames, "
                  f"person {height_m:.2f} m, focal length {camera.focal_source} "
