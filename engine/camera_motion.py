@@ -241,7 +241,7 @@ def _interpolate(R, f, ok):
 def _cache_key(source, boxes, focal_px) -> str:
     from .cachekey import code_version, content_key  # the frames' content and the estimator's code
     digest = hashlib.sha1(np.ascontiguousarray(np.asarray(boxes, np.float64)).tobytes()).hexdigest()
-    code = code_version(("camera_motion", "background_track"))
+    code = code_version(("camera_motion", "background_track", "align_ic"))
     return json.dumps({"version": VERSION, "code": code, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "boxes": digest, "focal_px": focal_px}, sort_keys=True)
