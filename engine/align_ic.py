@@ -33,8 +33,9 @@ GRADIENT_SHARE = 0.25
 """Pixels kept: those with a gradient above this share of the 99th percentile's."""
 BLUR = 5
 """Gaussian blur (pixels) of template and image, as ECC's ``gaussFiltSize``."""
-SHAPE_SIGMA = 3e-3
-"""Prior on shear and aspect change of the alignment (normalised units, ~1 px at the edge)."""
+SHAPE_SIGMA = 2e-2
+"""Prior on the change of shear and aspect from the prediction (normalised units; 3 px at the
+image edge at 640 px: a fast pan of 1 degree per frame changes the aspect by ~0.006 a frame)."""
 SHAPE_PRIOR = "start"
 """Centre of the shape prior: "start" (the initial guess, a prediction from the frames before:
 a pan of theta has an aspect change of theta^2 / 2, the focal length's signature) or "zero"."""

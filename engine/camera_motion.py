@@ -307,16 +307,14 @@ def estimate_camera_motion(source, boxes, focal_px=None, progress=None, cache=No
     warnings = []
     f_default = 0.5 * w / np.tan(np.radians(DEFAULT_FOV_DEG) / 2)
     f0, source_ = (float(focal_px), "given") if focal_px is not None else (f_default, "default")
-    R, f, res = fit(H[ok], f0, pp, (w, h))
-    angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     c = H[ok] @ np.r_[pp, 1.0]
     turn = np.linalg.norm(c[:, :2] / c[:, 2:3] - pp, axis=1).max() / w
     if focal_px is None and turn >= SELF_CALIBRATE_TURN:
         fc = self_calibrate(H[ok], pp, (w, h), f0)
         if fc is not None:
             f0, source_ = fc, "self-calibrated"
-            R, f, res = fit(H[ok], f0, pp, (w, h))
-            angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    R, f, res = fit(H[ok], f0, pp, (w, h))         # once, with the f0 chosen
+    angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     if source_ == "default":
         warnings.append(f"focal length unknown (the view turns {turn:.2f} image widths, too "
                         f"little to self-calibrate): assumed {f0:.0f} px ({DEFAULT_FOV_DEG:.0f} "

@@ -49,8 +49,7 @@ def test_recovers_a_turning_zooming_camera(image):
     mask = np.full((H, W), 255, np.uint8)
     mask[60:150, 140:190] = 0                                # the person
     tpl = Template(tpl_img, mask)
-    start = np.eye(3)
-    start[:2, 2] = G[:2, 2] / G[2, 2] + 0.8                  # a prediction 1 px off
+    start = np.array([[1, 0, 0.6], [0, 1, -0.4], [0, 0, 1.0]]) @ G   # a prediction 0.7 px off
     Hest, rho = tpl.align(moved, mask, start)
     assert rho > 0.98
     assert _shift(Hest, G) < 0.1                             # px, anywhere in the image
