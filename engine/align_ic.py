@@ -1,14 +1,16 @@
-"""Inverse-compositional homography alignment of an image onto a fixed template (issue 13).
+"""Homography alignment of an image onto a fixed template, on the template's textured pixels
+(issue 13).
 
 The background tracker (:mod:`engine.background_track`) aligns every frame to an *anchor*
-frame that stays the same for many frames.  OpenCV's ``findTransformECC`` is forward-additive:
-each call and each iteration recomputes the warped image's gradients and an 8x8 Hessian over
-every pixel of the image.  The inverse-compositional form (Baker & Matthews, "Lucas-Kanade 20
-Years On", IJCV 2004) differentiates the *template* instead, so its steepest-descent images
-are computed once per anchor, and only on the template's textured pixels (court lines,
-edges): flat pixels carry no alignment information.  Each iteration then samples the image at
-those pixels (``cv2.remap``), fits a gain and bias (the photometric invariance that makes ECC's
-correlation criterion robust to exposure changes) and solves one 8x8 system.
+frame that stays the same for many frames.  OpenCV's ``findTransformECC`` warps the whole image
+and recomputes its gradients and an 8x8 Hessian over every pixel in each iteration.  Here the
+anchor's textured pixels (court lines, edges; flat pixels carry no alignment information) are
+chosen once per anchor, and each Gauss-Newton step (forward compositional, Baker & Matthews,
+"Lucas-Kanade 20 Years On", IJCV 2004) samples the image and its gradients only there
+(``cv2.remap``), fits a gain (ECC's photometric invariance) and solves one damped 8x8 system.
+A soft prior holds the change of shear and aspect from the start (the prediction from the
+frames before): a camera that turns and zooms has almost none, and a ground of straight lines
+leaves those two directions nearly unobserved.
 
 Examples
 --------

@@ -5,11 +5,13 @@ Per frame the person's box (dilated) is masked out.  Corners detected on an *anc
 (``cv2.goodFeaturesToTrack``) are tracked frame to frame by pyramidal Lucas-Kanade
 (forward-backward checked), and the homography anchor -> frame is fitted robustly to the
 anchor's own corners (``cv2.findHomography``, RANSAC); that starts an intensity alignment
-against the anchor (``cv2.findTransformECC``, homography, masked), which uses every line pixel
+against the anchor (:mod:`engine.align_ic`, homography, masked), which uses every line pixel
 and so also holds on a flat court whose few corners slide along its lines.  Each frame is
 measured against the anchor directly, so errors do not add up from frame to frame.  The anchor moves
-on (to the current frame, already placed) when its corners thin out or the intensity alignment
-weakens, which is the only place drift enters.
+on (to the current frame, already placed) when the intensity alignment weakens or the anchor's
+textured pixels leave the view (with ``ALIGNMENT = "ecc"``: also when its corners thin out),
+which is the only place drift enters.  The alignment starts from the corners' homography while
+enough corners live, else from the constant-velocity prediction.
 """
 from __future__ import annotations
 
@@ -80,8 +82,9 @@ def _scaled(H, s):
     return S @ H @ np.linalg.inv(S)
 
 
-ECC_MODE = "ic"
-ECC_POOR_TRACKS = 60
+ALIGNMENT = "sparse"
+"""The intensity alignment: "sparse" (:mod:`engine.align_ic`) or "ecc" (``cv2.findTransformECC``,
+the earlier method, ~20x slower and less accurate on line-only grounds; BENCHMARKS.md)."""
 ECC_ITERATIONS = 20
 ECC_EPS = 1e-4
 ECC_BLUR = 5
@@ -105,7 +108,7 @@ class _Anchor:
 
     def __init__(self, index, H0, gray, small, mask, small_mask):
         self.index, self.H0, self.gray, self.small, self.small_mask = index, H0, gray, small, small_mask
-        self.template = Template(small, small_mask) if ECC_MODE == "ic" else None
+        self.template = Template(small, small_mask) if ALIGNMENT == "sparse" else None
         pts = cv2.goodFeaturesToTrack(gray, maxCorners=MAX_CORNERS, qualityLevel=0.01,
                                       minDistance=7, mask=mask, blockSize=7)
         self.pts = np.zeros((0, 2), np.float32) if pts is None else pts[:, 0]
@@ -165,6 +168,15 @@ def _from_intensity(anchor, small, small_mask, s, i):
     carried = cv2.warpPerspective(anchor.small_mask, init, small.shape[::-1], flags=cv2.INTER_NEAREST)
     H, rho = _ecc(anchor.small, small, cv2.bitwise_and(small_mask, carried), init)
     return (None, rho) if H is None else (_scaled(H, 1.0 / s), rho)
+
+
+def _renew(anchor, rho) -> bool:
+    """Whether the anchor moves on after a placed frame aligned with correlation ``rho``."""
+    if anchor.template is not None:
+        # the intensity alignment carries on without corners: a new anchor only when it
+        # weakens or the anchor's pixels leave the view (each new anchor adds drift)
+        return rho < REANCHOR_CORRELATION or anchor.template.overlap < REANCHOR_OVERLAP
+    return anchor.alive.sum() < max(MIN_TRACKS, REANCHOR_SHARE * len(anchor.pts)) or rho < REANCHOR_CORRELATION
 
 
 def measure_homographies(source, boxes, progress=None):
@@ -229,11 +241,7 @@ def measure_homographies(source, boxes, progress=None):
             anchor.H_last = corners
         # Corners alone slide along the lines of a flat court (aperture): the intensity
         # alignment, started from them, has the last word.
-        if ECC_MODE == "never" or (ECC_MODE == "poor" and corners is not None
-                                    and anchor.alive.sum() >= ECC_POOR_TRACKS):
-            H_ai, rho = None, 0.0
-        else:
-            H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc, i)
+        H_ai, rho = _from_intensity(anchor, small, small_mask, s_ecc, i)
         if H_ai is None or rho < MIN_CORRELATION or _shift(H_ai, last, gray.shape) > step:
             H_ai, rho = corners, 1.0
         anchor.H_last = last
@@ -253,14 +261,7 @@ def measure_homographies(source, boxes, progress=None):
         placed = (placed + [(i, H0i)])[-2:]
         anchor.H_before = anchor.H_last if anchor.last_frame == i - 1 else None
         anchor.H_last, anchor.last_frame, prev_gray = H_ai, i, gray
-        if anchor.template is not None:
-            # the intensity alignment carries on without corners: a new anchor only when it
-            # weakens or the anchor's pixels leave the view (each new anchor adds drift)
-            renew = rho < REANCHOR_CORRELATION or anchor.template.overlap < REANCHOR_OVERLAP
-        else:
-            renew = anchor.alive.sum() < max(MIN_TRACKS, REANCHOR_SHARE * len(anchor.pts)) or \
-                rho < REANCHOR_CORRELATION
-        if renew:
+        if _renew(anchor, rho):
             anchor = _Anchor(i, H[i].copy(), gray, small, mask, small_mask)
     report(progress, n, n, label)
     if scale != 1.0:

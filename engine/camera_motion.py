@@ -12,7 +12,7 @@ says by how much (a warning, the run goes on).
 Measurement.  Per frame, the person's box (dilated) is masked out; corners are tracked from
 the previous frame (``cv2.goodFeaturesToTrack`` + pyramidal Lucas-Kanade, forward-backward
 checked) and fitted robustly (``cv2.findHomography``, RANSAC), which starts an intensity
-alignment (``cv2.findTransformECC``, homography) against an *anchor* frame, so that flat
+alignment (:mod:`engine.align_ic`, homography) against an *anchor* frame, so that flat
 grounds with lines and few corners are still aligned by every line pixel.  Drift control: each
 frame is aligned to the anchor directly (errors do not add up frame by frame); the anchor moves
 on only when the alignment to it weakens (correlation or overlap).  Frames that cannot be
