@@ -28,6 +28,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import scipy.linalg
+
+from .refine.blas import _single_threaded_blas
 
 MAX_POINTS = 6000
 """Most template pixels used (the strongest gradients): the cost of an iteration grows with them."""
@@ -119,6 +122,11 @@ class Template:
         """
         if self.n < MIN_POINTS:
             return None, 0.0
+        # the sums over the pixels avoid BLAS (einsum): the same bits at any thread count
+        with _single_threaded_blas():
+            return self._align(image, mask, H0, iterations, eps, blurred)
+
+    def _align(self, image, mask, H0, iterations, eps, blurred):
         img = image if blurred else _blur(image)
         gx_img = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8.0)
         gy_img = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8.0)
@@ -139,7 +147,7 @@ class Template:
             ev = self._evaluate(img, gx_img, gy_img, mask, H, Nn, Ni)
             if ev is not None:
                 err, sd, shape, rho_h = ev
-                cost = float(err @ err) + w2 * float(shape @ shape)
+                cost = _dot(err, err) + w2 * float(shape @ shape)
             if ev is None or (best is not None and cost > best[0]):
                 if best is None:
                     return None, 0.0
@@ -152,9 +160,10 @@ class Template:
                     return H, rho_h                   # at the noise floor (remap's 1/32 px)
                 best, lam = (cost, H, rho_h), lam / 10
                 rho = rho_h
-                system = (sd.T @ sd + w2 * P.T @ P, sd.T @ err + w2 * P.T @ shape)
+                system = (np.einsum("ni,nj->ij", sd, sd) + w2 * P.T @ P,
+                          np.einsum("ni,n->i", sd, err) + w2 * P.T @ shape)
             lhs, rhs = system
-            dp = -np.linalg.solve(lhs + lam * np.diag(np.diag(lhs)), rhs)
+            dp = -scipy.linalg.solve(lhs + lam * np.diag(np.diag(lhs)), rhs, assume_a="pos")
             D = np.array([[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]])
             H_new = H @ Ni @ D @ Nn
             H_new /= H_new[2, 2]
@@ -167,14 +176,14 @@ class Template:
         if best is None:
             return None, 0.0
         ev = self._evaluate(img, gx_img, gy_img, mask, H, Nn, Ni)
-        if ev is not None and float(ev[0] @ ev[0]) + w2 * float(ev[2] @ ev[2]) <= best[0]:
+        if ev is not None and _dot(ev[0], ev[0]) + w2 * float(ev[2] @ ev[2]) <= best[0]:
             return H, ev[3]
         return best[1], best[2]
 
     def _evaluate(self, img, gx_img, gy_img, mask, H, Nn, Ni):
         """Residuals, steepest-descent rows, shape change and correlation at ``H``, or None."""
         h, w = img.shape
-        q = self.pts @ H.T
+        q = np.einsum("nj,ij->ni", self.pts, H)
         qx, qy = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
         ok = (qx >= 0) & (qx <= w - 1) & (qy >= 0) & (qy <= h - 1) & (q[:, 2] > 0)
         if mask is not None:
@@ -188,11 +197,12 @@ class Template:
                           for a in (img, gx_img, gy_img))
         t = self.t[ok]
         sc, tc = sample - sample.mean(), t - t.mean()
-        ss = float(sc @ sc)
+        ss = _dot(sc, sc)
         if ss <= 0:
             return None
-        gain = float(sc @ tc) / ss
-        rho = float(sc @ tc) / np.sqrt(ss * float(tc @ tc) + 1e-300)
+        st = _dot(sc, tc)
+        gain = st / ss
+        rho = st / np.sqrt(ss * _dot(tc, tc) + 1e-300)
         err = gain * sc - tc                      # photometrically matched image minus template
         # forward compositional: the warped image's gradient in template coordinates
         wq, px, py = q[ok, 2], qx[ok], qy[ok]
@@ -200,6 +210,11 @@ class Template:
         gyt = gain * (ix * (H[0, 1] - px * H[2, 1]) + iy * (H[1, 1] - py * H[2, 1])) / wq
         sd = (gxt / self.s)[:, None] * self.dx[ok] + (gyt / self.s)[:, None] * self.dy[ok]
         return err, sd, _shape(Nn @ H @ Ni) - self._shape0, rho
+
+
+def _dot(a, b) -> float:
+    """Sum of products without BLAS (whose threads split the sum differently: other bits)."""
+    return float(np.einsum("n,n->", a, b))
 
 
 def _shape(Hn):

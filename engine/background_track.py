@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import scipy.linalg
 
 from .align_ic import Template
 from .progress import report
@@ -162,7 +163,7 @@ def _from_intensity(anchor, small, small_mask, s, i):
     init = _scaled(anchor.H_last, s)
     if anchor.template is not None:
         if anchor.H_before is not None and anchor.last_frame == i - 1:   # constant velocity: thin lines have a narrow basin
-            init = _scaled(anchor.H_last @ np.linalg.solve(anchor.H_before, anchor.H_last), s)
+            init = _scaled(anchor.H_last @ scipy.linalg.solve(anchor.H_before, anchor.H_last), s)
         H, rho = anchor.template.align(small, small_mask, init)
         return (None, rho) if H is None else (_scaled(H, 1.0 / s), rho)
     carried = cv2.warpPerspective(anchor.small_mask, init, small.shape[::-1], flags=cv2.INTER_NEAREST)
