@@ -12,7 +12,7 @@ says by how much (a warning, the run goes on).
 Measurement.  Per frame, the person's box (dilated) is masked out; corners are tracked from
 the previous frame (``cv2.goodFeaturesToTrack`` + pyramidal Lucas-Kanade, forward-backward
 checked) and fitted robustly (``cv2.findHomography``, RANSAC), which starts an intensity
-alignment (``cv2.findTransformECC``, homography) against an *anchor* frame, so that flat
+alignment (:mod:`engine.align_ic`, homography) against an *anchor* frame, so that flat
 grounds with lines and few corners are still aligned by every line pixel.  Drift control: each
 frame is aligned to the anchor directly (errors do not add up frame by frame); the anchor moves
 on only when the alignment to it weakens (correlation or overlap).  Frames that cannot be
@@ -50,10 +50,12 @@ DEFAULT_FOV_DEG = 30.0
 """Horizontal field of view assumed when the focal length cannot be self-calibrated and none
 is given: a typical broadcast framing; only the depth range of the world placement depends on
 it (the person's sideways position does not)."""
-SELF_CALIBRATE_TURN = 0.4
-"""Least turn, as the image centre's largest move in image widths, for self-calibrating ``f_0``:
-with about 1 px of error in the measured homographies a pan of 0.25 widths (5.5 degrees)
-left f_0 30% off (BENCHMARKS.md, "Grounded motion")."""
+SELF_CALIBRATE_TURN = 0.02
+"""Least turn, as the image centre's largest move in image widths, for self-calibrating ``f_0``
+(below it the camera is as good as static); above it :func:`self_calibrate`'s own test of a
+distinct minimum decides.  The focal length's signature grows with the square of the turn, so
+it needs homographies accurate to a small fraction of a pixel (:mod:`engine.align_ic`;
+BENCHMARKS.md, "Grounded motion", for f_0's error against the turn)."""
 
 
 @dataclass
@@ -239,7 +241,7 @@ def _interpolate(R, f, ok):
 def _cache_key(source, boxes, focal_px) -> str:
     from .cachekey import code_version, content_key  # the frames' content and the estimator's code
     digest = hashlib.sha1(np.ascontiguousarray(np.asarray(boxes, np.float64)).tobytes()).hexdigest()
-    code = code_version(("camera_motion", "background_track"))
+    code = code_version(("camera_motion", "background_track", "align_ic"))
     return json.dumps({"version": VERSION, "code": code, "content": content_key(source), "n": len(source),
                        "start": getattr(source, "start", 0), "size": list(source.size),
                        "boxes": digest, "focal_px": focal_px}, sort_keys=True)
@@ -305,16 +307,14 @@ def estimate_camera_motion(source, boxes, focal_px=None, progress=None, cache=No
     warnings = []
     f_default = 0.5 * w / np.tan(np.radians(DEFAULT_FOV_DEG) / 2)
     f0, source_ = (float(focal_px), "given") if focal_px is not None else (f_default, "default")
-    R, f, res = fit(H[ok], f0, pp, (w, h))
-    angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     c = H[ok] @ np.r_[pp, 1.0]
     turn = np.linalg.norm(c[:, :2] / c[:, 2:3] - pp, axis=1).max() / w
     if focal_px is None and turn >= SELF_CALIBRATE_TURN:
         fc = self_calibrate(H[ok], pp, (w, h), f0)
         if fc is not None:
             f0, source_ = fc, "self-calibrated"
-            R, f, res = fit(H[ok], f0, pp, (w, h))
-            angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    R, f, res = fit(H[ok], f0, pp, (w, h))         # once, with the f0 chosen
+    angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     if source_ == "default":
         warnings.append(f"focal length unknown (the view turns {turn:.2f} image widths, too "
                         f"little to self-calibrate): assumed {f0:.0f} px ({DEFAULT_FOV_DEG:.0f} "
