@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lift", default="map", choices=("taylor", "map"),
                    help="key poses all together as one MAP problem under the pose prior (default) or by "
                         "Taylor's rule alone (taylor, the paper's; engine.keypose_map)")
+    p.add_argument("--no-contact-fit", dest="contact_fit", action="store_false",
+                   help="keep the first refinement's poses: only the pelvis path is moved to hold the "
+                        "contact feet (by default the poses are refined again with them held by the ground)")
     p.add_argument("--annotator-noise", type=float, default=2.0,
                    help="simulated annotator: click noise in px at 640x360 (default 2)")
     p.add_argument("--annotator-bias", type=float, default=0.0,
@@ -96,7 +99,7 @@ def settings_from_args(args):
         truth=args.simulate_annotator, frames=runner.parse_frames(args.frames) if args.frames else None,
         overwrite=args.overwrite, setup_frame=args.setup_frame, verify_every=args.verify_every,
         render=not args.no_render, fps=args.fps, joints_2d=args.joints_2d,
-        keyframes=args.keyframes, phase=args.phase, lift=args.lift, sim_sigma=args.annotator_noise,
+        keyframes=args.keyframes, phase=args.phase, lift=args.lift, contact_fit=args.contact_fit, sim_sigma=args.annotator_noise,
         sim_bias=args.annotator_bias, sim_flags=args.annotator_flags,
         person_height=args.person_height, focal_px=args.focal_px)
 

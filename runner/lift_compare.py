@@ -13,7 +13,8 @@ TAYLOR_REFINED = "refined, Taylor lift (old)"
 TAYLOR_INTERPOLATION = "keyframe interpolation only, Taylor lift (old)"
 
 
-def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver: str, fps: float) -> dict:
+def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver: str, fps: float,
+                     finish=None) -> dict:
     """Per-frame PA-MPJPE (mm) of Taylor's key poses on the run's own 2D joints.
 
     Parameters
@@ -29,6 +30,9 @@ def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver
     solver : str
         The run's refinement solver.
     fps : float
+    finish : callable, optional
+        ``finish(arrays) -> arrays``: what the run did after the 3D stage (the world stage's
+        refinement with the contact feet held), so both lifts are scored at the same point.
 
     Returns
     -------
@@ -41,6 +45,8 @@ def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver
     old = reconstruct(np.asarray(result["joints_2d"]), np.asarray(result["confidence"]),
                       {"upper": analysis.upper, "lower": analysis.lower}, annotations, solver=solver, fps=fps,
                       lift="taylor")
+    if finish is not None:
+        old = finish(old)
     cam = np.asarray(truth["joints_cam"])
     out = {TAYLOR_REFINED: np.nanmean(metrics.pa_mpjpe(old["joints_3d"], cam), axis=1)}
     if "initial_joints_3d" in old:
@@ -49,7 +55,7 @@ def taylor_per_frame(result: dict, analysis, annotations, truth: dict, *, solver
 
 
 def cached_taylor_per_frame(cache_path, result_path, result: dict, analysis, annotations, truth: dict, *,
-                            solver: str, fps: float) -> dict:
+                            solver: str, fps: float, finish=None, finish_key: str = "") -> dict:
     """:func:`taylor_per_frame`, kept in ``cache_path`` (npz) keyed by the result file's and the
     truth's bytes, so that an unchanged re-run does not reconstruct again."""
     import hashlib
@@ -58,7 +64,7 @@ def cached_taylor_per_frame(cache_path, result_path, result: dict, analysis, ann
     from ..engine.fileio import atomic_write_bytes
     h = hashlib.sha1(Path(result_path).read_bytes())
     h.update(np.ascontiguousarray(truth["joints_cam"], np.float64).tobytes())
-    h.update(f"{solver} {fps}".encode())
+    h.update(f"{solver} {fps} {finish_key}".encode())
     key = h.hexdigest()
     cache_path = Path(cache_path)
     try:
@@ -67,7 +73,7 @@ def cached_taylor_per_frame(cache_path, result_path, result: dict, analysis, ann
                 return {name: old[f"s{i}"] for i, name in enumerate(old["names"])}
     except (OSError, KeyError, ValueError):
         pass                                  # no cache yet, or an unreadable one: recompute
-    out = taylor_per_frame(result, analysis, annotations, truth, solver=solver, fps=fps)
+    out = taylor_per_frame(result, analysis, annotations, truth, solver=solver, fps=fps, finish=finish)
     buf = io.BytesIO()
     np.savez(buf, key=np.array(key), names=np.array(list(out)), **{f"s{i}": v for i, v in enumerate(out.values())})
     cache_path.parent.mkdir(parents=True, exist_ok=True)

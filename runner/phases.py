@@ -152,7 +152,7 @@ def _reconstruct_key(state: RunState) -> str:
     options = {"identity": st.identity(), "alpha": st.alpha, "T": st.T, "beta": st.beta,
                "shared": st.shared_keyframes, "solver": st.solver, "joints_2d": st.joints_2d, "fps": st.fps,
                "setup_frame": st.setup_frame, "truth": None if st.truth is None else str(st.truth),
-               "keyframes": st.keyframes, "lift": st.lift, "annotator": [st.sim_sigma, st.sim_bias, st.sim_flags],
+               "keyframes": st.keyframes, "lift": st.lift, "contact_fit": st.contact_fit, "annotator": [st.sim_sigma, st.sim_bias, st.sim_flags],
                "person_height": st.person_height, "focal_px": st.focal_px}
     from ..engine.prior.model import DEFAULT_PATH as prior_file
     return stamps.key(options, files=(st.video, st.annotations, st.truth, prior_file))
@@ -415,18 +415,30 @@ def reconstruct_video(inputs: dict, annotations, result_path, *, solver: str = "
                                 progress=progress, spans=((0.2, 0.5), (0.5, 0.8)))
     world, _notes = world_arrays(source, analysis, arrays, height_m=person_height, focal_px=None,
                                  cache=Path(inputs["cache_dir"]) / "camera-motion.npz",
-                                 progress=prog.scaled(progress, 0.8, 1.0))
+                                 progress=prog.scaled(progress, 0.8, 1.0), solver=solver)
     arrays.update(world)
     results.save(result_path, **arrays)
     return arrays
 
 
-def world_arrays(source, analysis, arrays: dict, *, height_m: float, focal_px, cache, progress=None):
+def world_arrays(source, analysis, arrays: dict, *, height_m: float, focal_px, cache, progress=None,
+                 contact_fit: bool = True, solver: str = "lsq"):
     """Camera motion and the world-frame arrays (:func:`engine.world.world_stage`), for the
-    panel and the batch: ``(arrays, notes)``."""
+    panel and the batch: ``(arrays, notes)``.
+
+    With ``contact_fit`` (and the lsq refinement) the poses are refined again with the
+    contact feet held by the ground, beside the blocks the first refinement had (the pose
+    prior, when the key poses used it), so the legs stop sliding too, not only the pelvis.
+    """
     from ..engine.world import world_stage
+    terms = ()
+    if str(arrays.get("lift_method", "")) == "map":
+        from ..engine.prior import model
+        from ..engine.prior.term import PosePriorTerm
+        terms = (PosePriorTerm(model.load(model.DEFAULT_PATH)),)
     return world_stage(source, analysis.localisation.bbox, arrays, source.fps, height_m=height_m,
-                       focal_px=focal_px, cache=cache, progress=progress)
+                       focal_px=focal_px, cache=cache, progress=progress,
+                       contact_refine=contact_fit and solver == "lsq", extra_terms=terms)
 
 
 def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
@@ -448,12 +460,22 @@ def world_phase(state: RunState, arrays: dict, progress=None) -> dict:
     try:
         world, notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
                                     focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
-                                    progress=progress)
+                                    progress=progress, contact_fit=st.contact_fit, solver=st.solver)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"world placement: {exc}") from None
     for note in notes:
         state.log(f"camera: {note}")
     return world
+
+
+def _world_refined(state: RunState, arrays: dict) -> dict:
+    """``arrays`` after the world stage (the contact fit may refine the poses again), its
+    notes unlogged: the old lift's poses at the point the run's own are scored."""
+    st = state.settings
+    world, _notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
+                                 focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
+                                 contact_fit=st.contact_fit, solver=st.solver)
+    return {**arrays, **world}
 
 
 def _report_lift(state: RunState, arrays: dict) -> None:
@@ -486,6 +508,8 @@ def evaluate_phase(state: RunState, result_path) -> dict:
         from .lift_compare import cached_taylor_per_frame
         per_frame.update(state.timed("evaluate", cached_taylor_per_frame, state.settings.out / "cache" / "lift_compare.npz",
                                      result_path, loaded, state.analysis, state.annotations, truth,
-                                     solver=state.settings.solver, fps=state.source.fps))
+                                     solver=state.settings.solver, fps=state.source.fps,
+                                     finish=lambda arrays: _world_refined(state, arrays),
+                                     finish_key=f"contact_fit={state.settings.contact_fit}"))
     outcome.headline.update(headline_metrics(outcome.metrics, per_frame))
     return per_frame

@@ -59,6 +59,7 @@ class Settings:
     sim_flags: str = "all"
     person_height: float = 1.75   # metres: the world arrays' scale (engine.world)
     focal_px: Optional[float] = None   # the main camera's first focal length, when known
+    contact_fit: bool = True      # engine.contact_refine: refine again with the contact feet held by the ground
     reference_camera: Optional[Path] = None
     reference_video: Optional[Path] = None
     truth: Optional[Path] = None
