@@ -30,11 +30,14 @@ with its strict 45.
 """
 from __future__ import annotations
 
-import cv2
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import scipy.sparse as sp
 
 from . import EngineError
+from .distance_maps import block_maps, tile_crops
 from .edgels import SAMPLES_PER_HEIGHT, EdgelSet
 from .keyframes import choose_beta
 from .progress import report
@@ -52,6 +55,46 @@ N_BINS = 8
 MAX_ANGLE_DEG = 45.0
 PARTS = ("upper", "lower")
 _BLOCK_BYTES = 16 << 20  # per block of target frames: bounded memory whatever N
+
+
+def _workers(workers=None) -> int:
+    """Threads for the directed sums: the cores this process may use, at most ``OMP_NUM_THREADS``
+    when that is set (a shared machine's way of asking for fewer)."""
+    if workers is not None:
+        return max(1, int(workers))
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        n = min(n, int(os.environ.get("OMP_NUM_THREADS", n)))
+    except ValueError:
+        pass
+    return max(1, n)
+
+
+def _in_order(work, store, items, workers: int) -> None:
+    """``store(item, work(item))`` for every item, in order; ``work`` on ``workers`` threads.
+
+    At most ``2 * workers`` results wait at a time (bounded memory), and an exception from
+    ``store`` (a cancelled progress) stops the pool without running the items not started.
+    """
+    if workers <= 1:
+        for it in items:
+            store(it, work(it))
+        return
+    pool = ThreadPoolExecutor(max_workers=workers)
+    pending = []
+    try:
+        for it in items:
+            pending.append((it, pool.submit(work, it)))
+            if len(pending) >= 2 * workers:
+                done, fut = pending.pop(0)
+                store(done, fut.result())
+        while pending:
+            done, fut = pending.pop(0)
+            store(done, fut.result())
+    finally:
+        for _, fut in pending:
+            fut.cancel()
+        pool.shutdown(wait=True)
 
 
 def _grid_shape():
@@ -73,7 +116,7 @@ def _angles(tan):
     return np.mod(np.arctan2(tan[:, 1], tan[:, 0]), 2 * np.pi)
 
 
-def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None, out=None):
+def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None, out=None, workers=None):
     """Directed match counts and distance sums for all ordered frame pairs, both parts.
 
     Parameters
@@ -86,6 +129,9 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None, out=Non
     out : (count, total), optional
         Arrays of shape (2, N, N), float32, to fill (memory maps keep a long video's sums
         on disk); default new arrays.
+    workers : int, optional
+        Threads computing blocks of target frames (OpenCV and the sparse product release the
+        GIL); default :func:`_workers`.  The sums are the same bits for any count.
 
     Returns
     -------
@@ -137,37 +183,29 @@ def directed_sums(edgels: EdgelSet, n_labels: int = None, progress=None, out=Non
     # Target maps: element at theta joins every bin whose centre is < MAX_ANGLE_DEG away.
     diff = np.abs(((ang[:, None] - np.arange(N_BINS) * width) + np.pi) % (2 * np.pi) - np.pi)
     t_el, t_bin = np.nonzero(diff < np.deg2rad(MAX_ANGLE_DEG))
-    t_frame, t_tile, t_y, t_x = frame[t_el], labels[t_el] * N_BINS + t_bin, gy[t_el], gx[t_el]
-    order = np.argsort(t_frame, kind="stable")
-    t_frame, t_tile, t_y, t_x = t_frame[order], t_tile[order], t_y[order], t_x[order]
-    t_start = np.searchsorted(t_frame, np.arange(N + 1))
-
     tau_cells = TAU * GRID
-    pad = int(np.ceil(tau_cells)) + 1  # rows between stacked tiles: no map sees another's edges
-    tiles = R * N_BINS
-    # Column (label, bin, y, x) -> position in the padded tile stack of one frame.
-    tile_of, cell_of = np.divmod(used, hg * wg)
-    used_padded = tile_of * ((hg + pad) * wg) + cell_of
-    # Small blocks keep the distance transform's working set in cache (it is memory-bound).
-    nj = int(max(1, min(N, _BLOCK_BYTES // (4 * max(len(used) * 2, tiles * (hg + pad) * wg)))))
-    for j0 in range(0, N, nj):
-        j1 = min(N, j0 + nj)
+    crops = tile_crops(used, hg, wg, N, R * N_BINS, frame[t_el], labels[t_el] * N_BINS + t_bin, gy[t_el], gx[t_el],
+                       tau_cells)
+    # Blocks of target frames: bounded memory whatever N (the maps V and the product's
+    # (2N, 2m) output); each block's sums are independent of the others and of the block
+    # size (a sparse row's products are summed in its own order), so the workers' count
+    # cannot change a bit of them.
+    nj = int(max(1, min(N, _BLOCK_BYTES // (4 * 2 * max(len(used), 2 * N)))))
+    blocks = [(j0, min(N, j0 + nj)) for j0 in range(0, N, nj)]
+
+    def block(b):
+        return np.asarray(E @ block_maps(crops, b[0], b[1], tau_cells, GRID))  # (2N, 2m)
+
+    def store(b, res):
+        j0, j1 = b
         m = j1 - j0
-        mosaic = np.full((m, tiles, hg + pad, wg), 255, np.uint8)
-        s = slice(t_start[j0], t_start[j1])
-        mosaic[t_frame[s] - j0, t_tile[s], t_y[s], t_x[s]] = 0
-        dt = cv2.distanceTransform(mosaic.reshape(-1, wg), cv2.DIST_L2, cv2.DIST_MASK_5)
-        dt = dt.reshape(m, -1)[:, used_padded]  # (m, P_used)
-        matched = dt < tau_cells
-        V = np.empty((len(used), 2 * m), np.float32)
-        V[:, :m] = matched.T
-        V[:, m:] = (np.where(matched, dt, 0.0) * (1.0 / GRID)).T
-        out = np.asarray(E @ V)  # (2N, 2m)
-        count[0, :, j0:j1] = out[0::2, :m]
-        count[1, :, j0:j1] = out[1::2, :m]
-        total[0, :, j0:j1] = out[0::2, m:]
-        total[1, :, j0:j1] = out[1::2, m:]
+        count[0, :, j0:j1] = res[0::2, :m]
+        count[1, :, j0:j1] = res[1::2, :m]
+        total[0, :, j0:j1] = res[0::2, m:]
+        total[1, :, j0:j1] = res[1::2, m:]
         report(progress, j1, N, "distance matrices")
+
+    _in_order(block, store, blocks, _workers(workers))
     return count, total, n
 
 
