@@ -228,21 +228,55 @@ def combine(count: np.ndarray, total: np.ndarray, n: np.ndarray, out=None):
     """
     N = count.shape[0]
     A, B, C = out if out is not None else (np.empty((N, N), np.float32) for _ in range(3))
-    n = np.asarray(n, np.float32)
     b_max = 0.0
     for a, b in _blocks(N):
-        matched = np.asarray(count[a:b], np.float32) + np.asarray(count[:, a:b], np.float32).T
-        dist = np.asarray(total[a:b], np.float32) + np.asarray(total[:, a:b], np.float32).T
-        n_pair = n[a:b, None] + n[None, :]
-        A[a:b] = np.divide(matched, n_pair, out=np.zeros_like(matched), where=n_pair > 0)
-        # float rounding: a mean of distances < TAU stays < TAU
-        Bb = np.minimum(np.divide(dist, matched, out=np.full_like(matched, TAU), where=matched > 0), TAU)
-        B[a:b] = Bb
-        b_max = max(b_max, float(Bb.max()) if Bb.size else 0.0)
+        A[a:b], B[a:b] = _ab_block(count, total, n, a, b)
+        b_max = max(b_max, float(B[a:b].max()) if b > a else 0.0)
     for a, b in _blocks(N):
         Ab = np.asarray(A[a:b])
         C[a:b] = Ab * np.asarray(B[a:b]) + (1.0 - Ab) * np.float32(b_max)
     return A, B, C
+
+
+def combine_c(count: np.ndarray, total: np.ndarray, n: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """C alone, the same values as :func:`combine`'s, with no N x N array of A or B.
+
+    Two passes over blocks of rows: the first finds ``max(B)``, the second forms C (A and B
+    of a block are recomputed, which costs less than storing them).
+
+    Parameters
+    ----------
+    count, total : ndarrays of shape (N, N)
+        Directed sums (any dtype holding them exactly: count is whole numbers).
+    n : ndarray of shape (N,)
+    out : ndarray of shape (N, N)
+        Filled with C, cast to its dtype (float16 storage rounds here).
+
+    Returns
+    -------
+    out
+    """
+    N = count.shape[0]
+    b_max = 0.0
+    for a, b in _blocks(N):
+        Bb = _ab_block(count, total, n, a, b)[1]
+        b_max = max(b_max, float(Bb.max()) if Bb.size else 0.0)
+    for a, b in _blocks(N):
+        Ab, Bb = _ab_block(count, total, n, a, b)
+        out[a:b] = Ab * Bb + (1.0 - Ab) * np.float32(b_max)
+    return out
+
+
+def _ab_block(count, total, n, a: int, b: int):
+    """Rows ``a:b`` of A and B (float32) from the directed sums, both directions together."""
+    n = np.asarray(n, np.float32)
+    matched = np.asarray(count[a:b], np.float32) + np.asarray(count[:, a:b], np.float32).T
+    dist = np.asarray(total[a:b], np.float32) + np.asarray(total[:, a:b], np.float32).T
+    n_pair = n[a:b, None] + n[None, :]
+    A = np.divide(matched, n_pair, out=np.zeros_like(matched), where=n_pair > 0)
+    # float rounding: a mean of distances < TAU stays < TAU
+    B = np.minimum(np.divide(dist, matched, out=np.full_like(matched, TAU), where=matched > 0), TAU)
+    return A, B
 
 
 DENSE_FROM = 0.03

@@ -12,6 +12,7 @@ import numpy as np
 from ..distance import PARTS
 from ..edgels import EdgelSet
 from ..fileio import atomic_write_json
+from ..matrix_store import D_DTYPE
 from ..keyframes import from_arrays as keyset_from_arrays
 from ..regions import from_arrays as regions_from_arrays
 from .result import Analysis, VERSION, _localisation_arrays, _localisation_load
@@ -35,7 +36,7 @@ def _hash(*parts) -> str:
 def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     from ..cachekey import code_version
-    return code_version(("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "keyframeset",
+    return code_version(("frames", "frst", "localise", "regions", "edgels", "distance", "distance_maps", "matrix_store", "keyframes", "keyframeset",
                          "selection_checks", "keyframe_choice", "setup_check", "person", "person_gate", "analyse",
                          "geometry"), seed=VERSION)
 
@@ -75,14 +76,14 @@ def _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey: str = "
     atomic_write_json(meta, {"key": fkey, "version": VERSION, "video": vkey, "warnings": list(warnings)})
 
 
-def _save_npy(path: Path, array) -> None:
+def _save_npy(path: Path, array, dtype=np.float32) -> None:
     from ..fileio import atomic_save_npy
-    atomic_save_npy(path, np.asarray(array, np.float32))
+    atomic_save_npy(path, np.asarray(array, dtype))
 
 
 def _load_features(cache: Path, fkey: str):
     npz, meta = _features_paths(cache, fkey)
-    mpaths = {part: {m: cache / f"matrix-{fkey}-{part}-{m}.npy" for m in "ABC"} for part in PARTS}
+    mpaths = {part: {"C": cache / f"matrix-{fkey}-{part}-C.npy"} for part in PARTS}  # A, B: never stored
     if not (npz.exists() and meta.exists() and all(p.exists() for d in mpaths.values() for p in d.values())):
         return None
     try:
@@ -106,7 +107,7 @@ def save_analysis(result: Analysis, cache: Path, video: str = "") -> None:
     cache = Path(cache)
     akey = result.key
     for part in PARTS:
-        _save_npy(cache / f"matrix-{akey}-{part}-D.npy", result.matrices[part]["D"])
+        _save_npy(cache / f"matrix-{akey}-{part}-D.npy", result.matrices[part]["D"], D_DTYPE)
     arrays = {}
     for part in PARTS:
         arrays.update(result.keyframes(part).to_arrays(part + "_"))

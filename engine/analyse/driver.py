@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import EngineError
-from ..distance import PARTS, combine, directed_sums, smooth
+from ..distance import PARTS, combine_c, directed_sums, smooth
 from ..cachekey import content_key
 from ..edgels import EdgelSet, extract_edgels
 from ..fileio import remove_stale_temps
@@ -118,6 +118,8 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         result.pictures = draw_pictures(result, source, cache / f"pictures-{akey}")
     report(prog, 3, 3, "pictures")
     save_analysis(result, cache, video=vkey)
+    for part in PARTS:  # the stored D from now on: a fresh run and a reload hold the same, and float32 D is freed
+        result.matrices[part]["D"] = np.load(cache / f"matrix-{akey}-{part}-D.npy", mmap_mode="r")
     prune_cache(cache, vkey, fkey, akey)
     return result
 
@@ -129,10 +131,11 @@ def _select(mats, flags, N, fps, alpha, T, beta, shared, annotated, use, warning
     valid = flags == 0
     matrices, betas = {}, {}
     for part in PARTS:
-        C = np.asarray(mats[part]["C"])
+        C = np.asarray(mats[part]["C"], np.float32)  # stored float16: one part in float32 at a time
         b = beta.get(part) if isinstance(beta, dict) else beta
         betas[part] = choose_beta(C, fps=fps, valid=valid) if b is None else float(b)
         matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
+        del C
     report(prog, 1, 3, "keyframes")
     D = {part: matrices[part]["D"] for part in PARTS}
     C = {part: mats[part]["C"] for part in PARTS}
@@ -209,32 +212,42 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
 
 
 def _write_matrices(cache: Path, fkey: str, es: EdgelSet, n_labels: int, progress) -> None:
-    """A, B, C of both parts straight into their cache files, through memory maps.
+    """C of both parts straight into its cache files (:data:`engine.matrix_store.C_DTYPE`).
 
-    The directed sums (2 x 2 x N^2 float32) go to scratch files beside them and are deleted
-    after: nothing N x N is held in memory (at N = 18000 the sums are 5.2 GB, A, B, C 7.8 GB).
+    The directed sums (count exact in uint16, distance sums float32: 12 bytes per pair for both
+    parts) are held in memory when they fit (:func:`engine.matrix_store.scratch_in_memory`), else
+    in scratch files beside the cache, deleted after.  A and B are never stored: nothing after
+    C reads them (at N = 18000 that saves 5.2 GB, float16 C another 1.3 GB).
     """
-    from ..fileio import open_memmap_allocated as open_memmap, ensure_free, MATRIX_BYTES_PER_N2
+    from ..fileio import open_memmap_allocated as open_memmap
+    from ..matrix_store import C_DTYPE, scratch_arrays
     N = len(es)
     cache.mkdir(parents=True, exist_ok=True)
-    ensure_free(cache, MATRIX_BYTES_PER_N2 * N * N, f"the distance matrices of {N} frames")
+    on_disk = ensure_free_for_features(cache, N, es)
     scratch = [cache / f"scratch-{fkey}-{name}.npy" for name in ("count", "total")]
     done = False
     try:
-        count, total = (open_memmap(p, dtype=np.float32, shape=(2, N, N)) for p in scratch)
+        count, total = scratch_arrays(N, es, scratch if on_disk else None)
         count, total, n = directed_sums(es, n_labels, progress, out=(count, total))
         for p, part in enumerate(PARTS):
-            outs = [open_memmap(cache / f"matrix-{fkey}-{part}-{m}.npy", dtype=np.float32, shape=(N, N))
-                    for m in "ABC"]
-            combine(count[p], total[p], n[p], out=outs)
-            for o in outs:
-                o.flush()
-            del outs
+            C = open_memmap(cache / f"matrix-{fkey}-{part}-C.npy", dtype=C_DTYPE, shape=(N, N))
+            combine_c(count[p], total[p], n[p], out=C)
+            C.flush()
+            del C
         del count, total
         done = True
     finally:
         for p in scratch + ([] if done else list(cache.glob(f"matrix-{fkey}-*.npy"))):
             _remove(p)  # a failed write leaves no partial matrices behind
+
+
+def ensure_free_for_features(cache: Path, N: int, es: EdgelSet) -> bool:
+    """Refuse (DiskError) when the cache's disk cannot take the matrices; True if the sums go to disk too."""
+    from ..fileio import ensure_free
+    from ..matrix_store import features_bytes, scratch_in_memory
+    on_disk = not scratch_in_memory(N)
+    ensure_free(cache, features_bytes(N, scratch_on_disk=on_disk), f"the distance matrices of {N} frames")
+    return on_disk
 
 
 # ---------------------------------------------------------------------------------------

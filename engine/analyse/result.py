@@ -34,8 +34,8 @@ class Analysis:
         ``head (N, 2)``, ``feet (N, 2, 2)``, ``bbox (N, 4)``, ``confidence (N,)``, ``lost (N,)``.
     upper, lower : KeyframeSet
     matrices : dict
-        ``{"upper": {"A", "B", "C", "D"}, "lower": {...}}``, each (N, N) float32 (memory-mapped
-        when loaded from the cache).
+        ``{"upper": {"C", "D"}, "lower": {...}}``, each (N, N) float16 memory-mapped from the
+        cache (:mod:`engine.matrix_store`; A and B are not kept).
     beta : dict
         ``{"upper": float, "lower": float}``.
     flags : ndarray of shape (N,), uint8

@@ -82,9 +82,10 @@ def test_keyframes_of_repeated_poses(video, tmp_path):
     assert set(POSES[s.upper.frames]) == {0, 1}
     assert s.upper.covered.mean() >= 0.95 and s.lower.covered.mean() >= 0.95
     for part in ("upper", "lower"):
-        for m in "ABCD":
+        assert set(a.matrices[part]) == {"C", "D"}      # A and B are not kept
+        for m in "CD":
             M = np.asarray(a.matrices[part][m])
-            assert M.shape == (60, 60) and M.dtype == np.float32 and np.isfinite(M).all()
+            assert M.shape == (60, 60) and M.dtype == np.float16 and np.isfinite(M).all()
     # Same pose is near, other pose far, in the upper matrix.
     D = np.asarray(a.matrices["upper"]["D"])
     same = POSES[:, None] == POSES[None, :]
@@ -179,7 +180,7 @@ def test_bad_frames_are_flagged_and_never_keyframes(video, tmp_path):
             assert not ks.well[[7, 20, 21, 22]].any()
             # A flagged frame takes the keyframe of its nearest measured neighbour.
             np.testing.assert_array_equal(ks.assign[[20, 21, 22]], ks.assign[[19, 19, 23]])
-            for m in "ABCD":
+            for m in "CD":
                 assert np.isfinite(np.asarray(a.matrices[part][m])).all()
         assert len(a.edgels[7]) == 0 and len(a.edgels[8]) > 0
 
