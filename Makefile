@@ -7,7 +7,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 SCENE   ?= out/demo-scene
 
-.PHONY: venv browser test test-real test-engine test-blender-versions demo bench scene extension dask clean prior test-prior
+.PHONY: venv browser test test-real test-engine test-blender-versions demo bench bench-scale scene extension dask clean prior test-prior
 
 venv: $(STAMP)
 
@@ -67,3 +67,10 @@ dask: $(STAMP)
 
 clean:
 	rm -rf out build dist .pytest_cache
+
+# The whole method at N = 300, 1800 and 5400 frames (the long sequence cut or looped): wall and CPU
+# per stage, peak memory, disk (issue 17 item 7; BENCHMARKS.md "Scale"). Many minutes: not in `make bench`.
+# `make bench-scale SCALE_FRAMES=18000` for the ten-minute video (bench/loop_scene.py builds it).
+SCALE_FRAMES ?= 300,1800,5400
+bench-scale: $(STAMP)
+	$(PY) -m bench.scale --frames $(SCALE_FRAMES)

@@ -82,7 +82,8 @@ def build(source: Path, times: int, out: Path) -> Path:
     return out
 
 
-def main(argv=None) -> None:
+def cli(argv=None) -> None:
+    """The command line (not main: `make bench` is no place for building scenes)."""
     p = argparse.ArgumentParser(prog="bench.loop_scene", description=__doc__.split("\n")[0])
     p.add_argument("--source", default=str(DEFAULT_SOURCE))
     p.add_argument("--times", type=int, default=10)
@@ -96,4 +97,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli()

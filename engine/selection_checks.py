@@ -54,7 +54,7 @@ def collapse_warnings(keysets: dict, C: dict, valid: np.ndarray, fps: float, bet
     for part, ks in keysets.items():
         if len(ks.own_frames) > 1 or n <= MIN_FRAMES_FOR_CHECK * ks.T:
             continue
-        Cp = np.asarray(C[part], np.float32)  # beta as the selection computes it (C may be stored float16)
+        Cp = np.asarray(C[part])
         idx = np.flatnonzero(valid)
         if idx.size < 2:
             continue

@@ -12,7 +12,7 @@ import numpy as np
 from ..distance import PARTS
 from ..edgels import EdgelSet
 from ..fileio import atomic_write_json
-from ..matrix_store import D_DTYPE
+from ..matrix_store import Matrices
 from ..keyframes import from_arrays as keyset_from_arrays
 from ..regions import from_arrays as regions_from_arrays
 from .result import Analysis, VERSION, _localisation_arrays, _localisation_load
@@ -76,11 +76,6 @@ def _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey: str = "
     atomic_write_json(meta, {"key": fkey, "version": VERSION, "video": vkey, "warnings": list(warnings)})
 
 
-def _save_npy(path: Path, array, dtype=np.float32) -> None:
-    from ..fileio import atomic_save_npy
-    atomic_save_npy(path, np.asarray(array, dtype))
-
-
 def _load_features(cache: Path, fkey: str):
     npz, meta = _features_paths(cache, fkey)
     mpaths = {part: {"C": cache / f"matrix-{fkey}-{part}-C.npy"} for part in PARTS}  # A, B: never stored
@@ -102,13 +97,11 @@ def _load_features(cache: Path, fkey: str):
 
 
 def save_analysis(result: Analysis, cache: Path, video: str = "") -> None:
-    """Write the selection level (D, keyframes, pictures, warnings) next to the features."""
+    """Write the selection level (keyframes, beta, pictures, warnings) next to the features."""
     from ..fileio import atomic_savez
     cache = Path(cache)
     akey = result.key
-    for part in PARTS:
-        _save_npy(cache / f"matrix-{akey}-{part}-D.npy", result.matrices[part]["D"], D_DTYPE)
-    arrays = {}
+    arrays = {}  # D is not stored: a function of C and beta (engine.matrix_store)
     for part in PARTS:
         arrays.update(result.keyframes(part).to_arrays(part + "_"))
     atomic_savez(cache / f"keyframes-{akey}.npz", **arrays)
@@ -218,14 +211,14 @@ def load_analysis(cache, akey: str) -> Optional[Analysis]:
         loc, regions, es, flags, _, mats = feats
         with np.load(cache / f"keyframes-{akey}.npz") as z:
             keysets = {p: keyset_from_arrays(z, p + "_") for p in PARTS}
-        for part in PARTS:
-            mats[part]["D"] = np.load(cache / f"matrix-{akey}-{part}-D.npy", mmap_mode="r")
+        betas = {k: float(v) for k, v in info["beta"].items()}
+        mats = {part: Matrices(C=mats[part]["C"], beta=betas[part]) for part in PARTS}
         pictures = info.get("pictures", {})
         if any(not Path(p).exists() for p in pictures.values()):
             return None
         return Analysis(n_frames=int(info["n_frames"]), fps=float(info["fps"]), size=tuple(info["size"]),
                         localisation=loc, upper=keysets["upper"], lower=keysets["lower"], matrices=mats,
-                        beta={k: float(v) for k, v in info["beta"].items()}, flags=flags, pictures=pictures,
+                        beta=betas, flags=flags, pictures=pictures,
                         warnings=list(info.get("warnings", [])), regions=regions, edgels=es,
                         cache_dir=cache, key=akey, features_key=info["features"])
     except (OSError, ValueError, KeyError, json.JSONDecodeError):

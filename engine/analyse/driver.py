@@ -17,6 +17,7 @@ from .cache import (
     _code_version, _features_paths, _hash, _load_features, _remove, _save_features, _setup_json, _touch,
     _video_name, default_cache_dir, load_analysis, prune_cache, save_analysis)
 from .result import Analysis, FLAG_NAMES, _localisation_arrays
+from ..matrix_store import Matrices
 
 
 # ---------------------------------------------------------------------------------------
@@ -118,8 +119,9 @@ def analyse(video, setup: dict, cache_dir=None, alpha: float = 0.95, T=None, bet
         result.pictures = draw_pictures(result, source, cache / f"pictures-{akey}")
     report(prog, 3, 3, "pictures")
     save_analysis(result, cache, video=vkey)
-    for part in PARTS:  # the stored D from now on: a fresh run and a reload hold the same, and float32 D is freed
-        result.matrices[part]["D"] = np.load(cache / f"matrix-{akey}-{part}-D.npy", mmap_mode="r")
+    # From here on as a reload holds them: C from the cache, D again only if asked (its N^2
+    # float32 of both parts freed for the stages after).
+    result.matrices = {part: Matrices(C=mats[part]["C"], beta=betas[part]) for part in PARTS}
     prune_cache(cache, vkey, fkey, akey)
     return result
 
@@ -130,8 +132,9 @@ def _select(mats, flags, N, fps, alpha, T, beta, shared, annotated, use, warning
     from ..selection_checks import collapse_warnings
     valid = flags == 0
     matrices, betas = {}, {}
-    for part in PARTS:
-        C = np.asarray(mats[part]["C"], np.float32)  # stored float16: one part in float32 at a time
+    for i, part in enumerate(PARTS):
+        report(prog, i, 3 * len(PARTS), "D (smoothing C)")
+        C = np.asarray(mats[part]["C"], np.float32)
         b = beta.get(part) if isinstance(beta, dict) else beta
         betas[part] = choose_beta(C, fps=fps, valid=valid) if b is None else float(b)
         matrices[part] = dict(mats[part], D=smooth(C, betas[part]))
@@ -212,12 +215,12 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
 
 
 def _write_matrices(cache: Path, fkey: str, es: EdgelSet, n_labels: int, progress) -> None:
-    """C of both parts straight into its cache files (:data:`engine.matrix_store.C_DTYPE`).
+    """C of both parts straight into its cache files (float32, :mod:`engine.matrix_store`).
 
     The directed sums (count exact in uint16, distance sums float32: 12 bytes per pair for both
     parts) are held in memory when they fit (:func:`engine.matrix_store.scratch_in_memory`), else
     in scratch files beside the cache, deleted after.  A and B are never stored: nothing after
-    C reads them (at N = 18000 that saves 5.2 GB, float16 C another 1.3 GB).
+    C reads them (at N = 18000 that saves 5.2 GB of disk).
     """
     from ..fileio import open_memmap_allocated as open_memmap
     from ..matrix_store import C_DTYPE, scratch_arrays
@@ -230,6 +233,7 @@ def _write_matrices(cache: Path, fkey: str, es: EdgelSet, n_labels: int, progres
         count, total = scratch_arrays(N, es, scratch if on_disk else None)
         count, total, n = directed_sums(es, n_labels, progress, out=(count, total))
         for p, part in enumerate(PARTS):
+            report(progress, p, len(PARTS), "C from the sums")
             C = open_memmap(cache / f"matrix-{fkey}-{part}-C.npy", dtype=C_DTYPE, shape=(N, N))
             combine_c(count[p], total[p], n[p], out=C)
             C.flush()

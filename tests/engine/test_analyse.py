@@ -82,10 +82,10 @@ def test_keyframes_of_repeated_poses(video, tmp_path):
     assert set(POSES[s.upper.frames]) == {0, 1}
     assert s.upper.covered.mean() >= 0.95 and s.lower.covered.mean() >= 0.95
     for part in ("upper", "lower"):
-        assert set(a.matrices[part]) == {"C", "D"}      # A and B are not kept
+        assert "A" not in a.matrices[part] and "B" not in a.matrices[part]      # not kept
         for m in "CD":
             M = np.asarray(a.matrices[part][m])
-            assert M.shape == (60, 60) and M.dtype == np.float16 and np.isfinite(M).all()
+            assert M.shape == (60, 60) and M.dtype == np.float32 and np.isfinite(M).all()
     # Same pose is near, other pose far, in the upper matrix.
     D = np.asarray(a.matrices["upper"]["D"])
     same = POSES[:, None] == POSES[None, :]
@@ -132,7 +132,8 @@ def test_cache_keeps_what_can_be_used_and_no_more(video, tmp_path):
         analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False)
     # Only the most recently used selections stay, each whole.
     assert len(list(cache.glob("analysis-*.json"))) == KEEP_SELECTIONS
-    assert len(list(cache.glob("matrix-*-D.npy"))) == 2 * KEEP_SELECTIONS
+    assert len(list(cache.glob("keyframes-*.npz"))) == KEEP_SELECTIONS
+    assert not list(cache.glob("matrix-*-D.npy"))       # D is not stored: a function of C and beta
     assert not list(cache.glob("scratch-*"))
     for alpha in alphas[-KEEP_SELECTIONS:]:
         rec = Labels()
