@@ -27,9 +27,6 @@ except ImportError:  # Windows: no advisory locks; stale temporary files are rem
 DISK_ERRNOS = frozenset(e for e in (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM,
                                     getattr(errno, "EDQUOT", None), errno.EFBIG) if e is not None)
 """The errors that say the disk, not the program, is at fault."""
-MATRIX_BYTES_PER_N2 = 4 * (2 * 2 + 2 * 3 + 2 + 2)
-"""Disk the analysis writes per N^2 (float32): the directed sums (2 files x 2 parts), A, B, C of
-both parts, D of both parts and the temporary copy D is written through."""
 STALE_AGE_S = 24 * 3600
 """Without locks (Windows), a temporary file this old is taken as a killed run's."""
 
