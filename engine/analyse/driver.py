@@ -210,7 +210,12 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
                           "(all failed to decode, lost the subject or showed none of its colours)")
 
     _write_matrices(cache, fkey, es, regions.n_regions, scaled(progress, 0.75, 0.9))
-    _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey)
+    try:
+        _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey)
+    except BaseException:
+        for p in cache.glob(f"matrix-{fkey}-*.npy"):
+            _remove(p)  # matrices without their index are litter (a full disk, a kill)
+        raise
     return _load_features(cache, fkey)
 
 
