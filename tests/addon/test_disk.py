@@ -59,9 +59,10 @@ def _litter(folder: Path) -> list:
     return litter
 
 
-@pytest.mark.parametrize("size", ["1m", "1500k"])
+@pytest.mark.parametrize("size", ["300k", "1500k"])
 def test_a_full_disk_ends_in_exit_2_with_a_message_and_no_litter(small_scene, tmpfs, size):
-    # 1m: the free-space check refuses the matrices (their size is known before writing);
+    # 300k: the free-space check refuses the matrices (their size is known before writing: C of
+    # both parts, 8 bytes per N^2, 115 KB at 120 frames, + 1% + 256 KB);
     # 1500k: the matrices fit, a later write (pictures, result, report) meets the full disk.
     out = tmpfs(size) / "run"
     res = _batch("--video", small_scene / "main", "--out", out, "--simulate-annotator",
