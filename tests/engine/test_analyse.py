@@ -82,7 +82,8 @@ def test_keyframes_of_repeated_poses(video, tmp_path):
     assert set(POSES[s.upper.frames]) == {0, 1}
     assert s.upper.covered.mean() >= 0.95 and s.lower.covered.mean() >= 0.95
     for part in ("upper", "lower"):
-        for m in "ABCD":
+        assert "A" not in a.matrices[part] and "B" not in a.matrices[part]      # not kept
+        for m in "CD":
             M = np.asarray(a.matrices[part][m])
             assert M.shape == (60, 60) and M.dtype == np.float32 and np.isfinite(M).all()
     # Same pose is near, other pose far, in the upper matrix.
@@ -131,7 +132,8 @@ def test_cache_keeps_what_can_be_used_and_no_more(video, tmp_path):
         analyse(src, SETUP, cache_dir=cache, localisation=loc, alpha=alpha, pictures=False)
     # Only the most recently used selections stay, each whole.
     assert len(list(cache.glob("analysis-*.json"))) == KEEP_SELECTIONS
-    assert len(list(cache.glob("matrix-*-D.npy"))) == 2 * KEEP_SELECTIONS
+    assert len(list(cache.glob("keyframes-*.npz"))) == KEEP_SELECTIONS
+    assert not list(cache.glob("matrix-*-D.npy"))       # D is not stored: a function of C and beta
     assert not list(cache.glob("scratch-*"))
     for alpha in alphas[-KEEP_SELECTIONS:]:
         rec = Labels()
@@ -179,7 +181,7 @@ def test_bad_frames_are_flagged_and_never_keyframes(video, tmp_path):
             assert not ks.well[[7, 20, 21, 22]].any()
             # A flagged frame takes the keyframe of its nearest measured neighbour.
             np.testing.assert_array_equal(ks.assign[[20, 21, 22]], ks.assign[[19, 19, 23]])
-            for m in "ABCD":
+            for m in "CD":
                 assert np.isfinite(np.asarray(a.matrices[part][m])).all()
         assert len(a.edgels[7]) == 0 and len(a.edgels[8]) > 0
 
