@@ -47,8 +47,11 @@ FORMAT, VERSION = "keypose-scene", 1
 SENSOR_WIDTH_MM = 36.0
 DEFAULTS = {"fps": 30.0, "frames": None, "size": "640x360", "engine": "workbench",
             "camera": "broadcast", "racket": False, "noise": 0.0, "motion_blur": False,
-            "mp4": False, "seed": 0}
+            "mp4": False, "seed": 0, "preset": "easy"}
 PNG = "%05d.png"
+HARD_OPTIONS = {"engine": "cycles", "motion_blur": True, "mp4": True}
+"""Options ``--preset hard`` implies (one given on the command line wins); the rest of the
+preset (clutter, clothes, lights, the re-read H.264) is scenes/hard.py."""
 
 
 # ----------------------------------------------------------------------------- options
@@ -67,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--motion-blur", action="store_true", default=None, help="motion blur (Cycles only)")
     ap.add_argument("--mp4", action="store_true", default=None, help="also write DIR/main.mp4 (H.264)")
     ap.add_argument("--seed", type=int, help="seed of the camera shake and the noise (default 0)")
+    ap.add_argument("--preset", choices=("easy", "hard"),
+                    help="hard: clutter, dark clothes, Cycles, motion blur, H.264 (scenes/hard.py)")
     ap.add_argument("--no-render", action="store_true", help="write truth.npz and scene.json only")
     ap.add_argument("--from-json", help="take every option from a scene.json")
     return ap
@@ -118,7 +123,7 @@ def resolve_options(argv) -> tuple[dict, Path, bool]:
         if given or args.bvh:
             raise SceneError("--from-json takes every option from the file; give only --out "
                              f"(and --no-render), not {', '.join(sorted(given) or ['--bvh'])}")
-        opts = dict(saved["options"])
+        opts = {**DEFAULTS, **saved["options"]}   # older scene.json files lack newer keys
         # a relative path in scene.json is relative to the repository root
         opts["bvh"] = str(ROOT / saved["bvh"]["path"])
         opts["bvh_sha1"] = saved["bvh"]["sha1"]
@@ -126,6 +131,8 @@ def resolve_options(argv) -> tuple[dict, Path, bool]:
         if not args.bvh:
             raise SceneError("--bvh FILE is required (or --from-json scene.json)")
         opts = {**DEFAULTS, **given, "bvh": args.bvh}
+        if opts["preset"] == "hard":
+            opts.update({k: v for k, v in HARD_OPTIONS.items() if k not in given})
     opts["bvh"] = str(Path(opts["bvh"]).resolve())
     opts["fps"] = float(opts["fps"])
     if not 1 <= opts["fps"] <= 240:
@@ -289,7 +296,7 @@ def _points(arm_ev, spec_list, M):
     return (M @ np.append(acc / len(spec_list), 1.0))[:3]
 
 
-def _encode_mp4(bpy, out: Path, n: int, fps: float, w: int, h: int):
+def _encode_mp4(bpy, out: Path, n: int, fps: float, w: int, h: int, quality: str = "HIGH"):
     """main/*.png -> main.mp4 (H.264) through Blender's FFmpeg output and its sequencer."""
     enc = bpy.data.scenes.new("kp_encode")
     enc.render.resolution_x, enc.render.resolution_y = w, h
@@ -308,7 +315,7 @@ def _encode_mp4(bpy, out: Path, n: int, fps: float, w: int, h: int):
     ims.file_format = "FFMPEG"
     ff = enc.render.ffmpeg
     ff.format, ff.codec = "MPEG4", "H264"
-    ff.constant_rate_factor = "HIGH"
+    ff.constant_rate_factor = quality
     ff.gopsize = max(1, rate)
     tmp = out / ".main_encoding_"
     enc.render.filepath = str(tmp)
@@ -422,6 +429,9 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         _set_frame(scene, fb)
         pelvis_w[i] = np.mean(hips(M), axis=0)
     mannequin.build_court(coll, mats)
+    if opts["preset"] == "hard":
+        from scenes import hard
+        hard.dress(man, mats, coll, pelvis_w, opts["seed"])
     forward = np.array([0.0, 1.0, 0.0])
 
     # Cameras, keyframed at the output times so motion blur sees them move.
@@ -434,6 +444,8 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
             for name, (R, t, f) in zip(("kp_main", "kp_reference"), rigs)]
     cam_main, cam_ref = cams
     _set_render(bpy, scene, opts, w, h, info.fps)
+    if opts["preset"] == "hard":
+        hard.light(scene)
     scene.frame_start, scene.frame_end = int(blender_frames[0]), int(np.ceil(blender_frames[-1]))
 
     J = skeleton.J
@@ -471,6 +483,8 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         if render:
             for v, (cam, d) in enumerate(((cam_main, main_dir), (cam_ref, ref_dir))):
                 scene.camera = cam
+                if opts["preset"] == "hard":
+                    scene.render.engine = hard.ENGINES[v]
                 scene.render.filepath = str(d / (PNG % i))
                 with quiet():
                     bpy.ops.render.render(write_still=True)
@@ -479,7 +493,10 @@ def build(opts: dict, out: Path, render: bool = True, progress=None) -> Path:
         report(progress, i + 1, n, label)
 
     if render and opts["mp4"]:
-        _encode_mp4(bpy, out, n, fps, w, h)
+        hard_preset = opts["preset"] == "hard"
+        _encode_mp4(bpy, out, n, fps, w, h, hard.MP4_QUALITY if hard_preset else "HIGH")
+        if hard_preset:
+            hard.reread_mp4(out, n)
 
     cam_pts, px = cameras.project(jw, Ks[0], Rs[0], ts[0])
     cam_ref_pts, px_ref = cameras.project(jw, Ks[1], Rs[1], ts[1])
