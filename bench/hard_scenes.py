@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_MOCAP = next((p / "shared" / "data" / "mocap" for p in ROOT.parents[:2]
                      if (p / "shared" / "data" / "mocap").is_dir()), ROOT.parent / "shared" / "data" / "mocap")
 SCENES = ROOT / "out" / "bench" / "scenes"
-CLIPS = {"cmu_006_02": ["--fps", "30"], "cmu_002_07": ["--fps", "30", "--frames", "0:180"]}
+CLIPS = {"cmu_006_02": ["--fps", "30", "--frames", "0:120"], "cmu_002_07": ["--fps", "30", "--frames", "0:120"]}
 """Clip -> scenes.build options of its hard scene (and of the easy scene it is compared with)."""
 SIZE = "640x360"
 

@@ -29,7 +29,7 @@ CLOTHING = (30, 32, 40)
 """The dark one colour of shirt, sleeves, trousers (sRGB 0-255)."""
 CLOTHED = ("chest", "abdomen", "hips", "sleeve", "upperarm", "forearm", "shortsleg", "thigh", "shin")
 """Mannequin parts (``kp_<side>_<part>``) covered by the clothing."""
-SAMPLES = 4
+SAMPLES = 1
 ENGINES = ("CYCLES", "BLENDER_WORKBENCH")
 """Render engine of the main and the reference view: the reference view is only looked at
 (verification pictures), never measured from, so it keeps the fast flat render."""
@@ -263,6 +263,7 @@ def light(scene) -> None:
     cy.samples = SAMPLES
     cy.use_adaptive_sampling = False
     cy.use_denoising = True
+    cy.denoising_prefilter = "FAST"
     cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 2, 1, 1
     cy.caustics_reflective = cy.caustics_refractive = False
     cy.transmission_bounces = cy.volume_bounces = cy.transparent_max_bounces = 0
