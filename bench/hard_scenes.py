@@ -36,7 +36,7 @@ def ensure(clip: str, size: str = SIZE, log=print) -> Path:
     return scene
 
 
-def main(argv=None) -> int:
+def cli(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.hard_scenes")
     ap.add_argument("--clips", default=",".join(CLIPS))
     args = ap.parse_args(argv)
@@ -46,4 +46,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())

@@ -29,6 +29,9 @@ SAMPLES_PER_HEIGHT = 48
 """Boundary sample spacing: the head-to-feet distance over this (one cell of the distance grid)."""
 MIN_CONTOUR_SAMPLES = 4
 """Boundaries shorter than this many spacings (specks) give no elements."""
+INTENSITY_EDGES = True
+"""Add the intensity edges inside the subject (:mod:`engine.intensity_edgels`) under the label
+one past the colour regions (BENCHMARKS.md, "Hard preset")."""
 
 
 @dataclass
@@ -174,7 +177,7 @@ def contour_edgels(mask: np.ndarray, spacing: float):
 
 
 def extract_edgels(image: np.ndarray, regions_model: RegionModel, head, feet,
-                   spacing: Optional[float] = None) -> Edgels:
+                   spacing: Optional[float] = None, intensity: Optional[bool] = None) -> Edgels:
     """Directed edge elements of the subject's colour regions in one frame.
 
     Parameters
@@ -188,6 +191,9 @@ def extract_edgels(image: np.ndarray, regions_model: RegionModel, head, feet,
         Localised feet (left, right), pixels.
     spacing : float, optional
         Sample spacing in pixels; default the head-to-feet distance / :data:`SAMPLES_PER_HEIGHT`.
+    intensity : bool, optional
+        Also the intensity edges inside the subject, label ``regions_model.n_regions``
+        (:func:`engine.intensity_edgels.intensity_edgels`); default :data:`INTENSITY_EDGES`.
 
     Returns
     -------
@@ -208,6 +214,12 @@ def extract_edgels(image: np.ndarray, regions_model: RegionModel, head, feet,
             pts.append(p + (x0, y0))
             tans.append(t)
             labs.append(np.full(len(p), r, np.int8))
+    if pts and (INTENSITY_EDGES if intensity is None else intensity):
+        from .intensity_edgels import intensity_edgels
+        p, t = intensity_edgels(image, labels, (x0, y0), spacing)
+        pts.append(p)
+        tans.append(t)
+        labs.append(np.full(len(p), regions_model.n_regions, np.int8))
     if not pts:
         return Edgels.empty(A)
     points = np.vstack(pts)

@@ -35,7 +35,7 @@ def _hash(*parts) -> str:
 def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     from ..cachekey import code_version
-    return code_version(("frames", "frst", "localise", "regions", "edgels", "distance", "keyframes", "keyframeset",
+    return code_version(("frames", "frst", "localise", "regions", "edgels", "intensity_edgels", "distance", "keyframes", "keyframeset",
                          "selection_checks", "keyframe_choice", "setup_check", "person", "person_gate", "analyse",
                          "geometry"), seed=VERSION)
 

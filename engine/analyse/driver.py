@@ -203,7 +203,8 @@ def _compute_features(source, setup, cache: Path, fkey: str, localisation, progr
         raise EngineError(f"{getattr(source, 'path', 'video')}: no frame could be measured "
                           "(all failed to decode, lost the subject or showed none of its colours)")
 
-    _write_matrices(cache, fkey, es, regions.n_regions, scaled(progress, 0.75, 0.9))
+    # + 1: the intensity edges' label (engine.edgels.INTENSITY_EDGES)
+    _write_matrices(cache, fkey, es, regions.n_regions + 1, scaled(progress, 0.75, 0.9))
     _save_features(cache, fkey, loc, regions, es, flags, warnings, vkey)
     return _load_features(cache, fkey)
 
