@@ -51,16 +51,26 @@ def localisation_share(loc_path: Path, truth: dict, first: int, n: int) -> dict:
             "loc_5": float(np.mean((e_head < 0.05) & feet_ok)), "lost": int(np.sum(loc["lost"]))}
 
 
-def run_scene(scene: Path, out: Path, frames=None, intensity: bool = True, log=print) -> dict:
-    """The batch (simulated annotator, no Blender steps) on one scene; its figures."""
+def run_scene(scene: Path, out: Path, frames=None, intensity: bool = True, truth_loc: bool = False,
+              log=print) -> dict:
+    """The batch (simulated annotator, no Blender steps) on one scene; its figures.
+
+    ``truth_loc``: the head and feet tracks are the truth's instead of the localiser's (a
+    diagnosis of which stage loses accuracy, never a figure of the method)."""
     from addon import package
     package.load()
     from keypose import runner
-    from keypose.engine import edgels
+    from keypose.engine import edgels, localise
+    from keypose.engine.analyse.result import localisation_from_points
     from keypose.runner.phases import run as run_batch
     truth = dict(np.load(scene / "truth.npz"))
-    saved = edgels.INTENSITY_EDGES
+    first, stop = frames if frames is not None else (0, len(truth["frames"]))
+    names = list(truth["joint_names"])
+    saved = edgels.INTENSITY_EDGES, localise.localise
     edgels.INTENSITY_EDGES = intensity
+    if truth_loc:
+        localise.localise = lambda source, setup, progress=None, cache=None: localisation_from_points(
+            truth["joints_2d"][first:stop, names.index("head")], truth["feet_2d"][first:stop], source.size)
     try:
         settings = runner.Settings(video=scene / "main", out=out, truth=scene / "truth.npz",
                                    overwrite=True, fps=float(truth["fps"]), render=False,
@@ -69,15 +79,15 @@ def run_scene(scene: Path, out: Path, frames=None, intensity: bool = True, log=p
         outcome = run_batch(settings, progress=None, log=lambda *_: None, blender_steps=None)
         wall = time.monotonic() - t0
     finally:
-        edgels.INTENSITY_EDGES = saved
+        edgels.INTENSITY_EDGES, localise.localise = saved
     if outcome.code != runner.EXIT_OK:
         raise RuntimeError(f"{scene}: batch stopped with code {outcome.code}: {outcome.message}")
     m, h = outcome.metrics, outcome.headline
-    first, stop = frames if frames is not None else (0, len(truth["frames"]))
-    fig = localisation_share(out / "cache" / "localisation.npz", truth, first, stop - first)
+    fig = localisation_share(out / "cache" / "localisation.npz", truth, first, stop - first) \
+        if not truth_loc else {"head_5": 1.0, "feet_5": 1.0, "loc_5": 1.0, "lost": 0}
     fig.update({"pck_10": m.get("pck_10"), "pck_5": m.get("pck_5"), "pa_mpjpe_mm": m.get("pa_mpjpe_mm"),
                 "keyframes": h.get("keyframes"), "frames": m.get("frames"), "wall_s": round(wall, 1)})
-    log(f"{scene.name} frames {first}:{stop} intensity={intensity}: {fig}")
+    log(f"{scene.name} frames {first}:{stop} intensity={intensity} truth_loc={truth_loc}: {fig}")
     return fig
 
 
