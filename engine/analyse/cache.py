@@ -36,7 +36,8 @@ def _hash(*parts) -> str:
 def _code_version() -> str:
     """Hash of the stage's own source files: any change to the method invalidates old caches."""
     from ..cachekey import code_version
-    return code_version(("frames", "frst", "localise", "regions", "edgels", "distance", "distance_maps", "matrix_store", "keyframes", "keyframeset",
+    return code_version(("frames", "frst", "localise", "regions", "edgels", "intensity_edgels", "distance",
+                         "distance_maps", "matrix_store", "keyframes", "keyframeset",
                          "selection_checks", "keyframe_choice", "setup_check", "person", "person_gate", "analyse",
                          "geometry"), seed=VERSION)
 
