@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Optional
 
 import numpy as np
 
 
-VERSION = 2  # 2: feet keep their sides through a merged blob
+VERSION = 3  # 2: feet keep their sides through a merged blob; 3: the head guard
 
 # Body proportions as fractions of standing height H (Winter 2009, Fig. 4.1, as in
 # skeleton.py): the head spans chin 0.870 H to crown 1.0 H, so its centre sits at ~0.935 H
@@ -54,6 +55,10 @@ class HeadFeetModel:
     setup : dict
         ``{"frame", "head", "l_foot", "r_foot"}`` as given.
     image_size : tuple (w, h)
+    torso_hist : ndarray of shape (BL, BA, BB), float32, optional
+        P(torso | Lab colour) for the head guard (:mod:`engine.localise.support`); None: no guard.
+    torso_ref : float
+        Torso support around the marked head on the set-up frame.
     """
     head_hist: np.ndarray
     feet_hist: np.ndarray
@@ -62,6 +67,8 @@ class HeadFeetModel:
     feet_ref: float
     setup: dict
     image_size: tuple
+    torso_hist: Optional[np.ndarray] = None
+    torso_ref: float = 0.0
 
 
 @dataclass
