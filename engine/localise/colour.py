@@ -147,5 +147,4 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
                               f"marked {name}; check the marks sit on the {name}, or choose a set-up "
                               f"frame where the {name} is in plain view")
         setattr(model, name + "_ref", float(near[near > 0].mean()))
-    from .support import attach
-    return attach(model, image)
+    return model

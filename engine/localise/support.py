@@ -10,6 +10,11 @@ has those colours.  The ring is round, so a person bent over (the torso beside t
 under it) keeps the support of one standing up; a hand above the head has its forearm and
 the head in the ring, little torso, and a plate none.  :func:`guard_scores` scales each
 candidate's score by its support against the set-up frame's.
+
+Like the person gate, the guard is attached only on cluttered footage (the frame-wide colour
+model found no blob at a mark, :func:`engine.setup_check.learn_subject`): on the bench's
+mannequin scenes it lost the head on 19 of 563 and 45 of 180 frames that were found without
+it (BENCHMARKS.md, issue 14 localisation).
 """
 from __future__ import annotations
 
