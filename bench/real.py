@@ -64,7 +64,11 @@ def score(pred: np.ndarray, truth: np.ndarray) -> dict:
             "median_px": float(np.median(err)), "height_px": float(np.median(H))}
 
 
-def run(out: Path = None, video: Path = VIDEO, log=print) -> dict:
+def run(out: Path = None, video: Path = VIDEO, log=print, keyframes: str = "annotated") -> dict:
+    """The batch on the clip with the committed annotation; ``keyframes`` as the batch's
+    ``--keyframes``: "annotated" (default) scores the transfer from exactly the clicked
+    keyframes, whatever a changed localisation would select now ("select" then stops with
+    exit 5 naming the frames still to click)."""
     out = Path(out) if out is not None else ROOT / "out" / "bench" / "real"
     if not Path(video).exists():
         return {"skipped": f"{video} not found"}
@@ -72,7 +76,7 @@ def run(out: Path = None, video: Path = VIDEO, log=print) -> dict:
     ann = out / "annotations.json"
     ann.write_text(KEYFRAMES.read_text())
     proc = subprocess.run([sys.executable, "-m", "addon.batch", "--video", str(video), "--out", str(out / "run"),
-                           "--annotations", str(ann), "--no-render", "--overwrite"],
+                           "--annotations", str(ann), "--no-render", "--overwrite", "--keyframes", keyframes],
                           cwd=ROOT, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"batch exit {proc.returncode}: {proc.stderr[-2000:]}")

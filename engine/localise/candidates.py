@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 
 from ..frst import radial_symmetry
+from .support import guard_scores, torso_support
 from .common import (
     FOOT_RADIUS, FOOT_RADIUS_WORK, FrameCandidates, HEAD_RADIUS, HeadFeetModel, N_CANDIDATES, RADIUS_SPREAD,
     _LAB_RANGES)
@@ -117,7 +118,6 @@ def detect_candidates(image: np.ndarray, model: HeadFeetModel, prev_scale: float
     fb = _clip_box(window if feet_window is None else feet_window, w, h)
     head = _blobs(image, hb, model.head_hist, HEAD_RADIUS * scale, shrink, model.head_ref, k)
     if model.torso_hist is not None:   # the head guard: no torso beside it, no head
-        from .support import guard_scores, torso_support
         head = (head[0], guard_scores(head[1], torso_support(image, head[0], model.torso_hist, scale), model.torso_ref))
     feet = _blobs(image, fb, model.feet_hist, FOOT_RADIUS * scale, shrink, model.feet_ref, k)
     union = np.array([min(hb[0], fb[0]), min(hb[1], fb[1]), max(hb[2], fb[2]), max(hb[3], fb[3])], float)

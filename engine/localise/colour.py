@@ -10,6 +10,7 @@ from scipy import ndimage
 from .. import EngineError
 from ..annotations import SETUP_MARKS
 from .candidates import detect_candidates
+from .support import torso_support
 from .common import FOOT_RADIUS, HEAD_RADIUS, HEAD_TO_FEET, HeadFeetModel, _LAB_BINS
 
 
@@ -147,4 +148,48 @@ def learn_head_feet(image: np.ndarray, setup: dict) -> HeadFeetModel:
                               f"marked {name}; check the marks sit on the {name}, or choose a set-up "
                               f"frame where the {name} is in plain view")
         setattr(model, name + "_ref", float(near[near > 0].mean()))
+    return model
+
+
+CHEST_BELOW_HEAD = 0.215
+"""Chest centre below the head centre (x H): mid-way between shoulders (0.818 H) and the
+navel (0.6 H) of Winter's proportions, head centre 0.935 H."""
+CHEST_RADIUS = 0.07
+
+
+def learn_torso(image: np.ndarray, setup: dict, height: float) -> np.ndarray:
+    """P(torso | Lab colour) in [0, 255] from the set-up frame: a chest disc against the frame.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3), uint8 BGR
+    setup : dict
+        ``{"head", "l_foot", "r_foot"}`` px.
+    height : float
+        Person's image height H, px.
+
+    Returns
+    -------
+    ndarray of shape (BL, BA, BB), float32
+    """
+    head = np.asarray(setup["head"], float)
+    feet = (np.asarray(setup["l_foot"], float) + np.asarray(setup["r_foot"], float)) / 2
+    axis = (feet - head) / max(np.linalg.norm(feet - head), 1e-9)
+    chest = head + CHEST_BELOW_HEAD * height * axis
+    bins = _bin_index(cv2.cvtColor(image, cv2.COLOR_BGR2Lab))
+    r = CHEST_RADIUS * height
+    # Background: the frame outside the subject's box (arms and legs may share the torso's
+    # colours; they are the subject too, so they are not held against it).
+    x0, y0 = head[0] - 0.5 * height, head[1] - 0.2 * height
+    x1, y1 = head[0] + 0.5 * height, feet[1] + 0.1 * height
+    outside = np.ones(image.shape[:2], bool)
+    outside[int(max(0, y0)):int(max(0, y1)), int(max(0, x0)):int(max(0, x1))] = False
+    return _ratio_histogram(bins, _kernel_weights(image.shape, [chest], r), [outside.astype(float)])
+
+
+def attach_torso(model, image: np.ndarray):
+    """Give a :class:`HeadFeetModel` its torso colours and the set-up frame's support; the model."""
+    model.torso_hist = learn_torso(image, model.setup, model.height)
+    model.torso_ref = float(torso_support(image, np.asarray([model.setup["head"]], float), model.torso_hist,
+                                          model.height)[0])
     return model

@@ -3,8 +3,9 @@
 A raised hand, a forearm's skin or a barbell's plate can be as round and as head-coloured as
 the head, and stronger once the head turns or hides between the arms.  What they lack is the
 body under them: the torso (shirt, singlet) starts a neck's length from the head in whichever
-direction the body leans.  :func:`learn_torso` learns the torso's colours on the set-up frame
-(a disc on the chest, against the frame outside the body); :func:`torso_support` measures,
+direction the body leans.  :func:`engine.localise.colour.learn_torso` learns the torso's
+colours on the set-up frame (a disc on the chest, against the frame outside the body);
+:func:`torso_support` measures,
 around each candidate, the share of a ring (:data:`RING`, fractions of the height H) that
 has those colours.  The ring is round, so a person bent over (the torso beside the head, not
 under it) keeps the support of one standing up; a hand above the head has its forearm and
@@ -12,9 +13,8 @@ the head in the ring, little torso, and a plate none.  :func:`guard_scores` scal
 candidate's score by its support against the set-up frame's.
 
 Like the person gate, the guard is attached only on cluttered footage (the frame-wide colour
-model found no blob at a mark, :func:`engine.setup_check.learn_subject`): on the bench's
-mannequin scenes it lost the head on 19 of 563 and 45 of 180 frames that were found without
-it (BENCHMARKS.md, issue 14 localisation).
+model found no blob at a mark, :func:`engine.setup_check.learn_subject`); the figures for and
+against are in BENCHMARKS.md (issue 14, localisation).
 """
 from __future__ import annotations
 
@@ -26,44 +26,12 @@ from .common import _LAB_RANGES
 RING = (0.15, 0.40)
 """Inner and outer radius of the ring (x H) around a head candidate: past the head's own disc
 (0.065 H) and the neck, to mid-chest when upright."""
-CHEST_BELOW_HEAD = 0.215
-"""Chest centre below the head centre (x H): mid-way between shoulders (0.818 H) and the
-navel (0.6 H) of Winter's proportions, head centre 0.935 H."""
-CHEST_RADIUS = 0.07
+FULL_SUPPORT = 1.0
+"""A candidate with the set-up frame's support (this share of it) keeps its whole score."""
 POWER = 2.0
-"""A candidate keeps ``min(1, support / set-up support) ** POWER`` of its score: a plate with
-half the set-up frame's support keeps a quarter, no body beside it nothing."""
-
-
-def learn_torso(image: np.ndarray, setup: dict, height: float) -> np.ndarray:
-    """P(torso | Lab colour) in [0, 255] from the set-up frame: a chest disc against the frame.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W, 3), uint8 BGR
-    setup : dict
-        ``{"head", "l_foot", "r_foot"}`` px.
-    height : float
-        Person's image height H, px.
-
-    Returns
-    -------
-    ndarray of shape (BL, BA, BB), float32
-    """
-    from . import colour
-    head = np.asarray(setup["head"], float)
-    feet = (np.asarray(setup["l_foot"], float) + np.asarray(setup["r_foot"], float)) / 2
-    axis = (feet - head) / max(np.linalg.norm(feet - head), 1e-9)
-    chest = head + CHEST_BELOW_HEAD * height * axis
-    bins = colour._bin_index(cv2.cvtColor(image, cv2.COLOR_BGR2Lab))
-    r = CHEST_RADIUS * height
-    # Background: the frame outside the subject's box (arms and legs may share the torso's
-    # colours; they are the subject too, so they are not held against it).
-    x0, y0 = head[0] - 0.5 * height, head[1] - 0.2 * height
-    x1, y1 = head[0] + 0.5 * height, feet[1] + 0.1 * height
-    outside = np.ones(image.shape[:2], bool)
-    outside[int(max(0, y0)):int(max(0, y1)), int(max(0, x0)):int(max(0, x1))] = False
-    return colour._ratio_histogram(bins, colour._kernel_weights(image.shape, [chest], r), [outside.astype(float)])
+"""Below that, a candidate keeps ``(support / (FULL_SUPPORT x set-up support)) ** POWER`` of its
+score: a plate with half the set-up support keeps a quarter, a raised arm beside the head with
+0.9 of it keeps 0.8, no body beside it nothing."""
 
 
 def _ring_kernel(inner: float, outer: float, half: int = 0) -> np.ndarray:
@@ -87,7 +55,7 @@ def torso_support(image: np.ndarray, points: np.ndarray, torso_hist: np.ndarray,
     points : ndarray of shape (K, 2)
         Candidate centres px; NaN rows give 0.
     torso_hist : ndarray of shape (BL, BA, BB)
-        From :func:`learn_torso`.
+        From :func:`engine.localise.colour.learn_torso`.
     height : float
         Person's image height H, px.
 
@@ -134,12 +102,4 @@ def guard_scores(scores: np.ndarray, support: np.ndarray, support_ref: float) ->
     """
     if not support_ref > 0:
         return scores
-    return scores * np.clip(support / support_ref, 0.0, 1.0) ** POWER
-
-
-def attach(model, image: np.ndarray):
-    """Give a :class:`HeadFeetModel` its torso colours and the set-up frame's support; the model."""
-    model.torso_hist = learn_torso(image, model.setup, model.height)
-    model.torso_ref = float(torso_support(image, np.asarray([model.setup["head"]], float), model.torso_hist,
-                                          model.height)[0])
-    return model
+    return scores * np.clip(support / (FULL_SUPPORT * support_ref), 0.0, 1.0) ** POWER
