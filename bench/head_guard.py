@@ -1,13 +1,14 @@
 """The head tracker against hand-clicked heads on real footage: clean_and_jerk's 24 clicked frames.
 
-    .venv/bin/python -m bench.head_guard [--video ../shared/data/real/clean_and_jerk.mp4] [--save FILE]
+    .venv/bin/python -m bench.head_guard [--guard] [--video ../shared/data/real/clean_and_jerk.mp4] [--save FILE]
 
 Localises the clip with the set-up marks of ``tests/data/clean_and_jerk.keyframes.json``
 (:func:`engine.localise.localise`, the person gate included) and scores the head against the
 head joint clicked by hand on the 15 keyframes of that file and the 9 frames of
 ``tests/data/clean_and_jerk.heldout.json``: the error in px and as a share of the clicked
 height, the frames within 10% of the height, the lost frames, and the largest frame-to-frame
-head jumps (a jump onto a limb or a plate shows as a step of many sigma).
+head jumps (a jump onto a limb or a plate shows as a step of many sigma).  ``--guard`` turns
+the torso guard on (:data:`engine.localise.support.ENABLED`, off by default).
 """
 from __future__ import annotations
 
@@ -70,7 +71,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.head_guard", description=__doc__.split("\n\n")[0])
     ap.add_argument("--video", default=None)
     ap.add_argument("--save", default=None, help="write the localisation's head track (.npy)")
+    ap.add_argument("--guard", action="store_true", help="the head guard on (engine/localise/support.py)")
     args = ap.parse_args(argv)
+    if args.guard:
+        from keypose.engine.localise import support
+        support.ENABLED = True
     _, loc = run(args.video)
     if args.save:
         np.save(args.save, loc.head)

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import EngineError
 from . import localise as loc
-from .localise import colour
+from .localise import colour, support
 
 SURROUND = 0.25
 """Radius (x the person's height) of the surround each target's colours are learnt against."""
@@ -101,7 +101,8 @@ def learn_subject(image: np.ndarray, setup: dict):
         if "no round" not in str(exc):
             raise
     model, weak = _references(image, _local_model(image, setup))
-    colour.attach_torso(model, image)   # the head guard (engine/localise/support.py)
+    if support.ENABLED:   # the head guard (engine/localise/support.py), off: see there
+        colour.attach_torso(model, image)
     frame = setup.get("frame")
     notes = [f"set-up frame {frame}: the head and feet colours are learnt against their surroundings "
              "(over the whole frame, other things share them)"]

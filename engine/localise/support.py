@@ -12,9 +12,12 @@ under it) keeps the support of one standing up; a hand above the head has its fo
 the head in the ring, little torso, and a plate none.  :func:`guard_scores` scales each
 candidate's score by its support against the set-up frame's.
 
-Like the person gate, the guard is attached only on cluttered footage (the frame-wide colour
-model found no blob at a mark, :func:`engine.setup_check.learn_subject`); the figures for and
-against are in BENCHMARKS.md (issue 14, localisation).
+Like the person gate, the guard is for cluttered footage (attached where the frame-wide colour
+model found no blob at a mark, :func:`engine.setup_check.learn_subject`), and it is off
+(:data:`ENABLED`): on clean_and_jerk it keeps the head on the lifter on more clicked frames,
+but past the overhead hold it slides onto the torso's side, and the transfer, which aligns
+frames by the head, comes out worse than with the old, consistently wrong track (the figures
+for and against are in BENCHMARKS.md, issue 14, localisation).
 """
 from __future__ import annotations
 
@@ -23,6 +26,9 @@ import numpy as np
 
 from .common import _LAB_RANGES
 
+ENABLED = False
+"""Whether :func:`engine.setup_check.learn_subject` attaches the guard (``bench.head_guard --guard``
+measures it on)."""
 RING = (0.15, 0.40)
 """Inner and outer radius of the ring (x H) around a head candidate: past the head's own disc
 (0.065 H) and the neck, to mid-chest when upright."""
@@ -34,19 +40,17 @@ score: a plate with half the set-up support keeps a quarter, a raised arm beside
 0.9 of it keeps 0.8, no body beside it nothing."""
 
 
-def _ring_kernel(inner: float, outer: float, half: int = 0) -> np.ndarray:
-    """The ring's mean as a correlation kernel; ``half`` +1 keeps its lower half, -1 its upper."""
+def _ring_kernel(inner: float, outer: float) -> np.ndarray:
+    """The ring's mean as a correlation kernel."""
     R = int(np.ceil(outer))
     ys, xs = np.mgrid[-R:R + 1, -R:R + 1]
     d = np.hypot(xs, ys)
     k = ((d >= inner) & (d <= outer)).astype(np.float32)
-    if half:
-        k *= (half * ys > 0)
     return k / max(k.sum(), 1.0)
 
 
 def torso_support(image: np.ndarray, points: np.ndarray, torso_hist: np.ndarray, height: float,
-                  half: int = 0) -> np.ndarray:
+                  ring=RING) -> np.ndarray:
     """Share (0-1) of the ring around each point that has the torso's colours.
 
     Parameters
@@ -58,6 +62,8 @@ def torso_support(image: np.ndarray, points: np.ndarray, torso_hist: np.ndarray,
         From :func:`engine.localise.colour.learn_torso`.
     height : float
         Person's image height H, px.
+    ring : (inner, outer)
+        Radii as fractions of H (inner 0: a disc).
 
     Returns
     -------
@@ -69,9 +75,9 @@ def torso_support(image: np.ndarray, points: np.ndarray, torso_hist: np.ndarray,
     if not ok.any():
         return out
     h, w = image.shape[:2]
-    outer = RING[1] * height
+    outer = ring[1] * height
     # Work on a shrunk crop around the candidates: the ring is large, the detail is not needed.
-    shrink = max(1.0, outer / 12.0)
+    shrink = max(1.0, RING[1] * height / 12.0)
     p = points[ok]
     x0, y0 = int(max(0, np.floor(p[:, 0].min() - outer - 2))), int(max(0, np.floor(p[:, 1].min() - outer - 2)))
     x1, y1 = int(min(w, np.ceil(p[:, 0].max() + outer + 3))), int(min(h, np.ceil(p[:, 1].max() + outer + 3)))
@@ -82,13 +88,13 @@ def torso_support(image: np.ndarray, points: np.ndarray, torso_hist: np.ndarray,
     bp = bp.astype(np.float32) / 255.0
     cw, ch = max(1, int(round((x1 - x0) / shrink))), max(1, int(round((y1 - y0) / shrink)))
     small = cv2.resize(bp, (cw, ch), interpolation=cv2.INTER_AREA) if shrink > 1 else bp
-    k = _ring_kernel(RING[0] * height / shrink, outer / shrink, half)
+    k = _ring_kernel(ring[0] * height / shrink, outer / shrink)
     # Outside the picture counts as no torso (a constant 0 border).
-    ring = cv2.filter2D(small, -1, k, borderType=cv2.BORDER_CONSTANT)
+    mean = cv2.filter2D(small, -1, k, borderType=cv2.BORDER_CONSTANT)
     q = (p - [x0, y0] + 0.5) / shrink - 0.5
     ix = np.clip(np.rint(q[:, 0]).astype(np.intp), 0, cw - 1)
     iy = np.clip(np.rint(q[:, 1]).astype(np.intp), 0, ch - 1)
-    out[ok] = ring[iy, ix]
+    out[ok] = mean[iy, ix]
     return out
 
 
