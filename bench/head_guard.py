@@ -72,10 +72,14 @@ def main(argv=None) -> int:
     ap.add_argument("--video", default=None)
     ap.add_argument("--save", default=None, help="write the localisation's head track (.npy)")
     ap.add_argument("--guard", action="store_true", help="the head guard on (engine/localise/support.py)")
+    ap.add_argument("--no-template", action="store_true", help="the head template off (engine/localise/head_template.py)")
     args = ap.parse_args(argv)
     if args.guard:
         from keypose.engine.localise import support
         support.ENABLED = True
+    if args.no_template:
+        from keypose.engine.localise import head_template
+        head_template.ENABLED = False
     _, loc = run(args.video)
     if args.save:
         np.save(args.save, loc.head)

@@ -26,7 +26,7 @@ import numpy as np
 
 from .common import _LAB_RANGES
 
-ENABLED = False
+ENABLED = True
 """Whether :func:`engine.setup_check.learn_subject` attaches the guard (``bench.head_guard --guard``
 measures it on)."""
 RING = (0.15, 0.40)

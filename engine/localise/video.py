@@ -157,6 +157,9 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
     model, notes, _ = learn_subject(source.read(frame), setup)
     gate = person_gate(model, notes, source.size)   # cluttered footage: candidates inside the person's box
     follow = _Follower(model, source.fps, source.size)
+    from . import head_template   # cluttered footage: the head's own patch as one more candidate
+    tmpl = (head_template.HeadTemplate(source.read(frame), setup["head"], model.height)
+            if gate is not None and head_template.ENABLED else None)
     cands = []
     label = "localising head and feet"
     report(progress, 0, N, label)
@@ -169,7 +172,12 @@ def localise(source, setup: dict, progress=None, cache=None) -> Localisation:
             if gate is not None:
                 hw, fw = gate.windows(i, image, hw, fw)
             c = detect_candidates(image, model, follow.scale, head_window=hw, feet_window=fw)
+            own = c
+            if tmpl is not None:
+                c = tmpl.add(image, c, follow.head, follow.scale)
             follow.update(c)
+            if tmpl is not None and follow.misses == 0:
+                tmpl.confirm(image, own, follow.head, follow.scale)
         cands.append(c)
         if (i + 1) % 10 == 0 or i + 1 == N:
             report(progress, i + 1, N, label)
