@@ -24,3 +24,11 @@ def test_clean_and_jerk_transfer_beats_interpolation(tmp_path):
     t, i = res["transfer"], res["interpolation"]
     assert t["pck10"] > i["pck10"] and t["pck5"] > i["pck5"], res
     assert res["transfer_moving"]["pck5"] > res["interpolation_moving"]["pck5"], res
+
+
+def test_clean_and_jerk_head_stays_on_the_lifter():
+    # The hand-clicked heads of the 24 annotated frames; before the head guard and template
+    # (engine/localise/support.py, head_template.py) the head went to a plate from frame 180 on.
+    from bench import head_guard
+    fig, _ = head_guard.run(log=lambda *a: None)
+    assert fig["head within 10% H"] >= 0.9, fig
