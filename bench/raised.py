@@ -99,7 +99,7 @@ def build(clip: str = "13/13_10", frames: str = "0:599", size: str = "640x360", 
     """Convert the prior clip and render its scene (reused while unchanged); the scene folder."""
     from keypose.addon import demo
     name = Path(clip).name
-    scene = SCENES / f"raised_{name}"
+    scene = (SCENES / f"raised_{name}").resolve()   # the same path from main and from a worktree
     bvh = convert(PRIOR / f"{clip}.bvh", scene / "motion.bvh")
     scene, seconds, built = demo.ensure_scene(bvh, scene, ["--fps", "30", "--frames", frames, "--size", size],
                                               log=log, nice=True)
