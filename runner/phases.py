@@ -29,6 +29,7 @@ from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, EX
                        Settings, check_options)
 from .summary import headline_metrics, jsonable, write_keyframe_sheet, write_report
 from . import providers, stamps
+from .world_run import world_arrays, world_refined as _world_refined
 
 CHECK_VIEWS = 12
 """Frames shown from the side and from above (verify/check_*.png, in the report)."""
@@ -421,25 +422,6 @@ def reconstruct_video(inputs: dict, annotations, result_path, *, solver: str = "
     return arrays
 
 
-def world_arrays(source, analysis, arrays: dict, *, height_m: float, focal_px, cache, progress=None,
-                 contact_fit: bool = True, solver: str = "lsq"):
-    """Camera motion and the world-frame arrays (:func:`engine.world.world_stage`), for the
-    panel and the batch: ``(arrays, notes)``.
-
-    With ``contact_fit`` (and the lsq refinement) the poses are refined again with the
-    contact feet held by the ground, beside the blocks the first refinement had (the pose
-    prior, when the key poses used it), so the legs stop sliding too, not only the pelvis.
-    """
-    from ..engine.world import world_stage
-    terms = ()
-    if str(arrays.get("lift_method", "")) == "map":
-        from ..engine.prior import model
-        from ..engine.prior.term import PosePriorTerm
-        terms = (PosePriorTerm(model.load(model.DEFAULT_PATH)),)
-    return world_stage(source, analysis.localisation.bbox, arrays, source.fps, height_m=height_m,
-                       focal_px=focal_px, cache=cache, progress=progress,
-                       contact_refine=contact_fit and solver == "lsq", extra_terms=terms)
-
 
 def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
     """:func:`reconstruct_arrays` for the batch: engine errors become exit code 2."""
@@ -467,15 +449,6 @@ def world_phase(state: RunState, arrays: dict, progress=None) -> dict:
         state.log(f"camera: {note}")
     return world
 
-
-def _world_refined(state: RunState, arrays: dict) -> dict:
-    """``arrays`` after the world stage (the contact fit may refine the poses again), its
-    notes unlogged: the old lift's poses at the point the run's own are scored."""
-    st = state.settings
-    world, _notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
-                                 focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
-                                 contact_fit=st.contact_fit, solver=st.solver)
-    return {**arrays, **world}
 
 
 def _report_lift(state: RunState, arrays: dict) -> None:
