@@ -7,7 +7,7 @@ from keypose.runner import lift_compare
 def test_an_unchanged_result_reuses_the_taylor_series(tmp_path, monkeypatch):
     calls = []
 
-    def fake(result, analysis, annotations, truth, *, solver, fps):
+    def fake(result, analysis, annotations, truth, *, solver, fps, finish=None):
         calls.append(1)
         return {lift_compare.TAYLOR_REFINED: np.arange(4.0) + len(calls)}
 
@@ -25,6 +25,8 @@ def test_an_unchanged_result_reuses_the_taylor_series(tmp_path, monkeypatch):
     assert len(calls) == 2 and c[lift_compare.TAYLOR_REFINED][0] == 2.0
     lift_compare.cached_taylor_per_frame(*args, solver="paper", fps=30.0)   # another solver too
     assert len(calls) == 3
+    lift_compare.cached_taylor_per_frame(*args, solver="paper", fps=30.0, finish_key="contact_fit=False")
+    assert len(calls) == 4                                # another world step after the 3D stage
 
 
 def test_the_plots_put_each_new_series_beside_its_old_one():
