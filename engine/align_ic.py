@@ -163,7 +163,12 @@ class Template:
                 system = (np.einsum("ni,nj->ij", sd, sd) + w2 * P.T @ P,
                           np.einsum("ni,n->i", sd, err) + w2 * P.T @ shape)
             lhs, rhs = system
-            dp = -scipy.linalg.solve(lhs + lam * np.diag(np.diag(lhs)), rhs, assume_a="pos")
+            try:
+                dp = -scipy.linalg.solve(lhs + lam * np.diag(np.diag(lhs)), rhs, assume_a="pos")
+            except np.linalg.LinAlgError:
+                # the pixels fix no step in some direction (a background of parallel stripes):
+                # this frame cannot be aligned, and the caller flags it
+                return None, 0.0
             D = np.array([[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]])
             H_new = H @ Ni @ D @ Nn
             H_new /= H_new[2, 2]

@@ -59,3 +59,14 @@ def test_a_frame_it_cannot_align_is_refused_not_invented():
     tpl = Template(_texture(0), np.full((H, W), 255, np.uint8))
     Hest, rho = tpl.align(_texture(5), None, np.eye(3))
     assert Hest is None or rho < 0.6
+
+
+def test_a_background_that_fixes_no_vertical_motion_is_refused_not_raised():
+    """Vertical stripes give gradients along x only: the vertical shift is unobservable, the
+    normal equations are singular, and the frame is refused (flagged by the caller) instead
+    of a LinAlgError ending the run (it did, inside an 18,000-frame run)."""
+    x = np.arange(W, dtype=np.float32)
+    stripes = np.tile(128 + 80 * np.sin(x / 5.0), (H, 1)).astype(np.float32)
+    template = Template(stripes, np.full((H, W), 255, np.uint8))
+    H_out, rho = template.align(stripes, None, np.eye(3) + 1e-3)
+    assert H_out is None and rho == 0.0
