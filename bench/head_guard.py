@@ -47,6 +47,12 @@ def clicked_heads():
 
 
 def run(video=None, log=print) -> dict:
+    """The head's figures on clean_and_jerk's clicked frames (what ``make bench`` tabulates)."""
+    return measure(video, log)[0]
+
+
+def measure(video=None, log=print) -> tuple:
+    """``(figures, localisation)`` of the head on the clicked frames."""
     video = Path(video) if video is not None else real.VIDEO
     setup = json.loads(real.KEYFRAMES.read_text())["setup"]
     loc = localise(open_frames(video), setup)
@@ -80,7 +86,7 @@ def main(argv=None) -> int:
     if args.no_template:
         from keypose.engine.localise import head_template
         head_template.ENABLED = False
-    _, loc = run(args.video)
+    _, loc = measure(args.video)
     if args.save:
         np.save(args.save, loc.head)
     return 0

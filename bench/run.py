@@ -243,6 +243,26 @@ def write_benchmarks(body: str, path: Path = BENCHMARKS) -> None:
     os.chmod(path, 0o644)
 
 
+def run_stages(args, scenes: dict, stage_sections: list, publish) -> None:
+    """Every bench/<stage>.py (or those of ``--stages``), each table appended and published as it comes."""
+    default_scene(args.size)
+    wanted = args.stages.split(",") if args.stages else None
+    for module_name in stage_modules():
+        if wanted is not None and module_name not in wanted:
+            continue
+        print(f"\n=== bench/{module_name}.py ===", flush=True)
+        try:
+            figs = run_stage(module_name, scenes)
+            table = stage_table(module_name, figs)
+        except (Exception, SystemExit) as exc:   # one stage's failure must not end the bench
+            traceback.print_exc()
+            stage_sections.append(f"### bench/{module_name}.py\n\nfailed: `{type(exc).__name__}: {str(exc)[:300]}`\n")
+            continue
+        print(table, flush=True)
+        stage_sections.append(table)
+        publish(False)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench.run", description="Run every benchmark and rewrite BENCHMARKS.md.")
     p.add_argument("--clips", help=f"comma-separated clip names (default: {LONG_NAME} and every shared clip)")
@@ -250,6 +270,10 @@ def main(argv=None) -> int:
     p.add_argument("--size", default="640x360", help="render size of the scenes")
     p.add_argument("--no-stages", action="store_true", help="skip bench/<stage>.py")
     p.add_argument("--no-clips", action="store_true", help="skip the whole-method runs")
+    p.add_argument("--stages", help="comma-separated bench/<stage>.py names to run (default: all)")
+    p.add_argument("--append", action="store_true",
+                   help="keep the tables already in BENCHMARKS.md's block and add these stages' after them "
+                        "(with --no-clips: finish a run that stopped part-way)")
     p.add_argument("--dry-run", action="store_true", help="print BENCHMARKS.md's block instead of writing it")
     args = p.parse_args(argv)
     _load_package()
@@ -259,8 +283,20 @@ def main(argv=None) -> int:
     t_all = time.monotonic()
     stage_sections = []
 
+    kept = ""
+    if args.append and BENCHMARKS.exists() and BEGIN in BENCHMARKS.read_text():
+        kept = BENCHMARKS.read_text().split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n"
+
     def publish(final: bool) -> None:
         """Rewrite the block with what is measured so far (a long run shows partial tables)."""
+        if kept:
+            text = kept + "\n" + "\n".join(stage_sections)
+            if args.dry_run:
+                if final:
+                    print(text)
+            else:
+                write_benchmarks(text)
+            return
         state = "" if final else " **Partial: still running.**"
         body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
                 f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
@@ -299,19 +335,7 @@ def main(argv=None) -> int:
             sections.append(table)
             publish(False)
     if not args.no_stages:
-        default_scene(args.size)
-        for module_name in stage_modules():
-            print(f"\n=== bench/{module_name}.py ===", flush=True)
-            try:
-                figs = run_stage(module_name, scenes)
-            except (Exception, SystemExit) as exc:   # one stage's argparse exit must not end the bench
-                traceback.print_exc()
-                stage_sections.append(f"### bench/{module_name}.py\n\nfailed: `{type(exc).__name__}: {str(exc)[:300]}`\n")
-                continue
-            table = stage_table(module_name, figs)
-            print(table, flush=True)
-            stage_sections.append(table)
-            publish(False)
+        run_stages(args, scenes, stage_sections, publish)
     publish(True)
     return 0
 

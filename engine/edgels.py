@@ -31,7 +31,12 @@ MIN_CONTOUR_SAMPLES = 4
 """Boundaries shorter than this many spacings (specks) give no elements."""
 INTENSITY_EDGES = True
 """Add the intensity edges inside the subject (:mod:`engine.intensity_edgels`) under the label
-one past the colour regions (BENCHMARKS.md, "Hard preset")."""
+one past the colour regions (BENCHMARKS.md, "Hard preset"), when the clothing gives few colour
+regions (:data:`INTENSITY_MAX_REGIONS`)."""
+INTENSITY_MAX_REGIONS = 3
+"""Intensity edges by default only for a subject of at most this many colour regions (one-colour
+clothing, skin and shoes): there the colour boundaries give only the silhouette; with more colours
+they already mark the limbs inside it, and the intensity edges added nothing (BENCHMARKS.md)."""
 
 
 @dataclass
@@ -193,7 +198,8 @@ def extract_edgels(image: np.ndarray, regions_model: RegionModel, head, feet,
         Sample spacing in pixels; default the head-to-feet distance / :data:`SAMPLES_PER_HEIGHT`.
     intensity : bool, optional
         Also the intensity edges inside the subject, label ``regions_model.n_regions``
-        (:func:`engine.intensity_edgels.intensity_edgels`); default :data:`INTENSITY_EDGES`.
+        (:func:`engine.intensity_edgels.intensity_edgels`); default :data:`INTENSITY_EDGES` for
+        a subject of at most :data:`INTENSITY_MAX_REGIONS` colour regions.
 
     Returns
     -------
@@ -214,7 +220,9 @@ def extract_edgels(image: np.ndarray, regions_model: RegionModel, head, feet,
             pts.append(p + (x0, y0))
             tans.append(t)
             labs.append(np.full(len(p), r, np.int8))
-    if pts and (INTENSITY_EDGES if intensity is None else intensity):
+    if intensity is None:
+        intensity = INTENSITY_EDGES and regions_model.n_regions <= INTENSITY_MAX_REGIONS
+    if pts and intensity:
         from .intensity_edgels import intensity_edgels
         p, t = intensity_edgels(image, labels, (x0, y0), spacing)
         pts.append(p)

@@ -80,3 +80,21 @@ def test_extract_edgels_adds_them_under_their_own_label():
     assert extra.sum() > 0 and (without.labels < model.n_regions).all()
     assert len(with_int) == len(without) + extra.sum()
     assert (np.abs(with_int.points[extra, 1] - 49.5) <= 1.5).any()  # the arm's top side
+
+
+def test_by_default_only_a_subject_of_few_colours_gets_them(monkeypatch):
+    """One-colour clothing (clothing, skin, shoes: few regions) gets the intensity edges by
+    default; a subject whose colours already mark its limbs (more regions than
+    INTENSITY_MAX_REGIONS) does not."""
+    from keypose.engine import edgels as E
+    from keypose.engine.regions import learn_regions
+    img, _, _ = one_colour_figure(step=12)
+    img[8:20, 42:58] = (140, 170, 220)
+    img[100:108, 32:44] = img[100:108, 56:68] = 250
+    setup = {"frame": 0, "head": (50.0, 14.0), "l_foot": (38.0, 104.0), "r_foot": (62.0, 104.0)}
+    model = learn_regions(img, setup)
+    assert model.n_regions <= E.INTENSITY_MAX_REGIONS
+    head, feet = np.array([50.0, 14.0]), np.array([[38.0, 104.0], [62.0, 104.0]])
+    assert (E.extract_edgels(img, model, head, feet, spacing=3.0).labels == model.n_regions).any()
+    monkeypatch.setattr(E, "INTENSITY_MAX_REGIONS", model.n_regions - 1)    # as if it had more colours
+    assert not (E.extract_edgels(img, model, head, feet, spacing=3.0).labels == model.n_regions).any()
