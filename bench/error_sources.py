@@ -35,7 +35,11 @@ def _aligned_residual(pred, true):
     return out
 
 
-def run(run_dir, scene) -> dict:
+def run(run_dir=None, scene=None) -> dict:
+    """The error's sources of a finished run; by default (``make bench``) the whole-method run
+    of ``scene`` that bench/run.py made, ``out/bench/runs/<scene's name>``."""
+    if run_dir is None:
+        run_dir = Path(__file__).resolve().parents[1] / "out" / "bench" / "runs" / Path(scene).name
     res = results.load(Path(run_dir) / "result.npz")
     truth = dict(np.load(Path(scene) / "truth.npz"))
     true = truth["joints_cam"]

@@ -334,6 +334,10 @@ def main(argv=None) -> int:
             print(table, flush=True)
             sections.append(table)
             publish(False)
+    if args.no_clips:         # the stages per clip still see the clips' scenes already built
+        scenes = {name: OUT / "scenes" / name for name, _bvh, _o in clips(args.clips.split(",") if args.clips else None,
+                                                                          args.max_frames)
+                  if (OUT / "scenes" / name / "COMPLETE").exists()}
     if not args.no_stages:
         run_stages(args, scenes, stage_sections, publish)
     publish(True)
