@@ -37,7 +37,8 @@ CACHE = Path.home() / ".cache" / "keypose"
 WHEELS = CACHE / "bpy-wheels"
 OUT = ROOT / "out" / "versions"
 WORKFLOW_TESTS = ("tests/addon/test_workflow.py", "tests/addon/test_scene_untouched.py", "tests/addon/test_verify.py",
-                  "tests/addon/test_chunked_keying.py")
+                  "tests/addon/test_chunked_keying.py", "tests/addon/test_world_scene.py",
+                  "tests/addon/test_check_views_blender.py", "tests/addon/test_depth_proposals.py")
 ROUNDTRIP_TESTS = ("tests/addon/test_roundtrip.py",)
 NICE = ["nice", "-n", "10"]
 QUIET_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
