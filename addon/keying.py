@@ -27,7 +27,7 @@ import numpy as np
 from ..engine import EngineError
 from ..engine.skeleton import LINK_NAMES
 from ..runner import keyplan, posemath, worldmath
-from . import anim_compat, armature as _armature, safety, tracks
+from . import anim_compat, armature as _armature, safety, tracks, world_scene
 
 KEYS_PER_STEP = 20_000
 """Keys written per step at most (whole curves): ~15 ms here; BENCHMARKS.md has the longest tick."""
@@ -97,7 +97,7 @@ def gather(context, *, mode: str = "DENSE", matrix=None, place: bool = True, row
     s = getattr(context.scene, "keypose", None)
     clip = s.clip if s is not None else None
     start = tracks.engine_to_scene_frame(clip, 0) if clip is not None else context.scene.frame_start
-    world = place and matrix is None and getattr(s, "placement", 'WORLD') == 'WORLD'
+    world = place and matrix is None and world_scene.wants_world(context)
     target = Target(mode=mode, matrix=matrix, frame_start=int(start), world=world)
     camera = s.main_camera if s is not None else None
     if matrix is None and camera is not None:
@@ -151,8 +151,8 @@ def prepare(target: Target, result: dict) -> Prepared:
     loaded = None
     if target.world and worldmath.has_world(result):
         # Keyed over the ground in the world, not in the (moving) camera's frame.
-        loaded, result = result, worldmath.armature_result(result)
-        target = replace(target, matrix=worldmath.armature_matrix(), parent=None, K=None)
+        loaded, (result, matrix) = result, world_scene.prepare(result)
+        target = replace(target, matrix=matrix, parent=None, K=None)
     if target.K is not None and "scale" in result:
         from ..engine.placement import place_in_camera, to_subject_height
         result = to_subject_height(result, target.height)
@@ -212,7 +212,6 @@ def key_steps(context, prepared: Prepared, build: Optional[Callable] = None, *, 
         obj = build(context)
         info = attach(context, obj, plan, staged, report=report)
         if prepared.world is not None:
-            from . import world_scene
             world_scene.build_world(context, obj, prepared.world, prepared.target.frame_start, report=report)
     return obj, info
 

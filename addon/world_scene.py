@@ -34,11 +34,11 @@ OWNED = "keypose_world"
 it is the user's and is never touched)."""
 
 
-def wants_world(context, result: dict) -> bool:
-    """Whether to place ``result`` in the world: its arrays are there and the setting allows it."""
+def wants_world(context) -> bool:
+    """Whether the placement setting asks for the world (used for a result with world arrays,
+    :func:`runner.worldmath.has_world`)."""
     s = getattr(context.scene, "keypose", None)
-    mode = getattr(s, "placement", 'WORLD') if s is not None else 'WORLD'
-    return mode == 'WORLD' and worldmath.has_world(result)
+    return (getattr(s, "placement", 'WORLD') if s is not None else 'WORLD') == 'WORLD'
 
 
 def prepare(result: dict):

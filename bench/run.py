@@ -283,20 +283,13 @@ def main(argv=None) -> int:
     t_all = time.monotonic()
     stage_sections = []
 
-    kept = ""
-    if args.append and BENCHMARKS.exists() and BEGIN in BENCHMARKS.read_text():
-        kept = BENCHMARKS.read_text().split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n"
+    old = BENCHMARKS.read_text() if args.append and BENCHMARKS.exists() else ""
+    kept = old.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n" if BEGIN in old and END in old else ""
 
-    def publish(final: bool) -> None:
-        """Rewrite the block with what is measured so far (a long run shows partial tables)."""
+    def block(final: bool) -> str:
+        """The block's text: the kept tables and these stages' (``--append``), or the whole run's."""
         if kept:
-            text = kept + "\n" + "\n".join(stage_sections)
-            if args.dry_run:
-                if final:
-                    print(text)
-            else:
-                write_benchmarks(text)
-            return
+            return kept + "\n" + "\n".join(stage_sections)
         state = "" if final else " **Partial: still running.**"
         body = [f"## Whole method per clip (`make bench`, {info['date']})\n",
                 f"Machine: {info['cpu']}, {info['cores']} cores, {info['ram']} RAM; {info['os']}; "
@@ -310,7 +303,11 @@ def main(argv=None) -> int:
         body += sections or ["(no clip run)\n"]
         if stage_sections:
             body += ["## Stage benchmarks\n"] + stage_sections
-        text = "\n".join(body)
+        return "\n".join(body)
+
+    def publish(final: bool) -> None:
+        """Rewrite the block with what is measured so far (a long run shows partial tables)."""
+        text = block(final)
         if args.dry_run:
             if final:
                 print(text)

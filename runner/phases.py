@@ -29,7 +29,7 @@ from .settings import (EXIT_ANNOTATE, EXIT_BAD_INPUT, EXIT_KEYFRAMES_MISSING, EX
                        Settings, check_options)
 from .summary import headline_metrics, jsonable, write_keyframe_sheet, write_report
 from . import providers, stamps
-from .world_run import world_arrays, world_refined as _world_refined
+from .world_run import run_world_arrays, world_arrays, world_refined as _world_refined
 
 CHECK_VIEWS = 12
 """Frames shown from the side and from above (verify/check_*.png, in the report)."""
@@ -438,17 +438,13 @@ def reconstruct_phase(state: RunState, ann_local, progress=None) -> dict:
 
 def world_phase(state: RunState, arrays: dict, progress=None) -> dict:
     """:func:`world_arrays` for the batch: notes go to the log, engine errors become exit code 2."""
-    st = state.settings
     try:
-        world, notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
-                                    focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
-                                    progress=progress, contact_fit=st.contact_fit, solver=st.solver)
+        world, notes = run_world_arrays(state, arrays, progress)
     except EngineError as exc:
         raise BatchError(EXIT_BAD_INPUT, f"world placement: {exc}") from None
     for note in notes:
         state.log(f"camera: {note}")
     return world
-
 
 
 def _report_lift(state: RunState, arrays: dict) -> None:

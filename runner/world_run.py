@@ -24,12 +24,17 @@ def world_arrays(source, analysis, arrays: dict, *, height_m: float, focal_px, c
                        contact_refine=contact_fit and solver == "lsq", extra_terms=terms)
 
 
+def run_world_arrays(state, arrays: dict, progress=None):
+    """:func:`world_arrays` with a batch run's settings and camera cache: ``(arrays, notes)``."""
+    st = state.settings
+    return world_arrays(state.source, state.analysis, arrays, height_m=st.person_height, focal_px=st.focal_px,
+                        cache=st.out / "cache" / "camera-motion.npz", progress=progress,
+                        contact_fit=st.contact_fit, solver=st.solver)
+
+
 def world_refined(state, arrays: dict) -> dict:
     """``arrays`` after the world stage (the contact fit may refine the poses again), its
     notes unlogged: the old lift's poses at the point the run's own are scored."""
-    st = state.settings
-    world, _notes = world_arrays(state.source, state.analysis, arrays, height_m=st.person_height,
-                                 focal_px=st.focal_px, cache=st.out / "cache" / "camera-motion.npz",
-                                 contact_fit=st.contact_fit, solver=st.solver)
+    world, _notes = run_world_arrays(state, arrays)
     return {**arrays, **world}
 
